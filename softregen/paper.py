@@ -1,0 +1,87 @@
+"""Helpers the paper notebooks share: where data and figures live, saving figures and tables,
+and reading cached results with a clear message when they are missing.
+
+Every notebook reads ``SCALE`` from the environment: ``cached`` (default; read the results
+under ``data/`` and draw the paper's figure) or ``tiny`` (re-run a toy version of the
+experiment in a scratch folder, as CI does). ``SOFTREGEN_DATA`` and ``SOFTREGEN_FIGURES``
+override the folders (tests point figures at a temporary folder).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+SCALES = ("cached", "tiny")
+
+
+class CacheError(FileNotFoundError):
+    """A cached result a notebook needs is missing or unreadable."""
+
+
+def scale() -> str:
+    s = os.environ.get("SCALE", "cached")
+    if s not in SCALES:
+        raise ValueError(f"SCALE={s!r} is not one of {SCALES}")
+    return s
+
+
+def data_dir() -> Path:
+    return Path(os.environ.get("SOFTREGEN_DATA", "data"))
+
+
+def figures_dir() -> Path:
+    d = Path(os.environ.get("SOFTREGEN_FIGURES", "figures"))
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+def scratch_dir(name: str) -> Path:
+    """A folder for a notebook's toy run at SCALE=tiny (under build/, never under data/)."""
+    d = Path(os.environ.get("SOFTREGEN_SCRATCH", "build/scratch")) / name
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+def require(path, rebuild: str) -> Path:
+    """Return ``path`` if it exists, else raise CacheError naming the command that rebuilds it."""
+    path = Path(path)
+    if not path.exists():
+        raise CacheError(f"missing cached result {path}; rebuild it with: {rebuild}")
+    return path
+
+
+def read_json(path, rebuild: str):
+    path = require(path, rebuild)
+    try:
+        return json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise CacheError(f"corrupt cached result {path} ({e}); rebuild it with: {rebuild}") from None
+
+
+def read_table(path, rebuild: str):
+    """Read a cached CSV or parquet table."""
+    import pandas as pd
+
+    path = require(path, rebuild)
+    try:
+        return pd.read_parquet(path) if path.suffix == ".parquet" else pd.read_csv(path)
+    except Exception as e:  # pandas raises many kinds for a damaged file
+        raise CacheError(f"corrupt cached result {path} ({e}); rebuild it with: {rebuild}") from None
+
+
+def save_figure(fig, name: str) -> Path:
+    """Save a matplotlib figure as figures/<name>.png (and .pdf)."""
+    out = figures_dir() / f"{name}.png"
+    fig.savefig(out, dpi=150, bbox_inches="tight")
+    fig.savefig(out.with_suffix(".pdf"), bbox_inches="tight")
+    return out
+
+
+def save_table(df, name: str, floatfmt: str = ".3g") -> Path:
+    """Save a pandas table as figures/<name>.csv and figures/<name>.md."""
+    out = figures_dir() / f"{name}.csv"
+    df.to_csv(out, index=False)
+    out.with_suffix(".md").write_text(df.to_markdown(index=False, floatfmt=floatfmt) + "\n")
+    return out

@@ -1,0 +1,78 @@
+"""Pictures of soft robots in the paper's colours: voxel bodies, development strips,
+and (from simulator trajectories) locomotion snapshots and GIFs.
+
+Everything draws onto matplotlib axes so notebooks can compose figures; nothing here
+computes physics or growth.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .materials import CELL_TYPES, NUM_CELL_TYPES, colour_table
+from .morphology import validate
+
+
+def _facecolors(m: np.ndarray, alpha: float) -> np.ndarray:
+    """(X, Y, Z, 4) RGBA array for ax.voxels, which indexes [x, y, z]."""
+    rgba = np.concatenate([colour_table(), np.ones((NUM_CELL_TYPES, 1))], axis=1)
+    rgba[:, 3] = alpha
+    return rgba[m.transpose(2, 1, 0)]
+
+
+def voxels(ax, m, *, alpha: float = 1.0, edgecolor=(0.15, 0.15, 0.15, 0.6), title: str | None = None,
+           elev: float = 25.0, azim: float = -60.0):
+    """Draw morphology ``m[z, y, x]`` on a 3-D axes (``projection='3d'``) in the paper's colours."""
+    arr = validate(m)
+    filled = arr.transpose(2, 1, 0) > 0  # ax.voxels wants [x, y, z]
+    ax.voxels(filled, facecolors=_facecolors(arr, alpha), edgecolor=edgecolor, linewidth=0.3)
+    z, y, x = arr.shape
+    ax.set_xlim(0, max(x, y, z)); ax.set_ylim(0, max(x, y, z)); ax.set_zlim(0, max(x, y, z))
+    ax.set_box_aspect((1, 1, 1))
+    ax.view_init(elev=elev, azim=azim)
+    ax.set_axis_off()
+    if title:
+        ax.set_title(title, fontsize=9)
+    return ax
+
+
+def sheet(ax, m, *, title: str | None = None):
+    """Draw a 2-D sheet (shape (1, Y, X)) or the top-down view of a body as an image."""
+    arr = validate(m)
+    top = arr[0] if arr.shape[0] == 1 else _top_view(arr)
+    rgb = colour_table()[top]
+    ax.imshow(rgb, origin="lower", interpolation="nearest")
+    ax.set_xticks([]); ax.set_yticks([])
+    if title:
+        ax.set_title(title, fontsize=9)
+    return ax
+
+
+def _top_view(arr: np.ndarray) -> np.ndarray:
+    """Cell type of the highest non-empty voxel in each (y, x) column."""
+    filled = arr > 0
+    z_top = arr.shape[0] - 1 - np.argmax(filled[::-1], axis=0)
+    top = np.take_along_axis(arr, z_top[None], axis=0)[0]
+    return np.where(filled.any(0), top, 0)
+
+
+def legend_handles():
+    """Patches naming the four cell types, for a figure legend."""
+    from matplotlib.patches import Patch
+
+    return [Patch(facecolor=m.colour, edgecolor="k", label=m.label) for m in CELL_TYPES[1:]]
+
+
+def development_strip(fig, history, *, titles=None, three_d: bool | None = None):
+    """One panel per morphology in ``history`` (e.g. the 11 states of 10 growth steps)."""
+    history = [validate(h) for h in history]
+    n = len(history)
+    if three_d is None:
+        three_d = history[0].shape[0] > 1
+    axes = []
+    for i, m in enumerate(history):
+        ax = fig.add_subplot(1, n, i + 1, projection="3d" if three_d else None)
+        t = titles[i] if titles else f"step {i}"
+        (voxels if three_d else sheet)(ax, m, title=t)
+        axes.append(ax)
+    return axes
