@@ -37,14 +37,19 @@ build/notebooks/%.ipynb: notebooks/%.py $(LIB) tools/run_notebook.py $(STAMP)
 	$(PY) tools/run_notebook.py $< --out $@
 
 # --- data each notebook reads (add a line per notebook) ----------------------------------
-build/notebooks/fig_cell_types.ipynb: $(wildcard data/morphologies/*)
+build/notebooks/fig_cell_types.ipynb: data/morphologies/walker.vxa
 
 test: $(STAMP)
 	$(PY) -m pytest
 
 # --- slow: recompute the cached results in data/ (see data/MANIFEST.md) ------------------
-DATA_TARGETS :=
+DATA_TARGETS := data/morphologies/walker.vxa
 data: $(STAMP) $(DATA_TARGETS)
+
+# The best-moving body of Voxelyze's 3D reference set, as a .vxa for pictures and VoxCad.
+data/morphologies/walker.vxa: reference/voxelyze/voxelyze_3d_calibration.json | $(STAMP)
+	mkdir -p $(@D)
+	$(VENV)/bin/softregen convert "$<#3d-1-047" $@
 
 bench: $(STAMP)
 	@for b in bench/*.py; do echo "== $$b"; $(PY) $$b || exit 1; done

@@ -254,8 +254,28 @@ def read_vxa(path) -> np.ndarray:
     return validate(data.reshape(z, y, x), name=str(path))
 
 
+def load_reference(path, robot_id: str) -> np.ndarray:
+    """One robot of a Voxelyze reference file (``reference/voxelyze/*_calibration.json``)."""
+    import json
+
+    path = Path(path)
+    if not path.exists():
+        raise MorphologyError(f"{path}: no such file")
+    try:
+        robots = json.loads(path.read_text())["robots"]
+    except (ValueError, KeyError, TypeError):
+        raise MorphologyError(f"{path}: not a reference file (a JSON object with a 'robots' list)") from None
+    for robot in robots:
+        if robot.get("id") == robot_id:
+            return from_layers(robot["layers"], robot["shape_zyx"])
+    raise MorphologyError(f"{path}: no robot with id {robot_id!r}")
+
+
 def load(path) -> np.ndarray:
-    """Load a morphology from a .vxa/.vxc or .npy file."""
+    """Load a morphology from a .vxa/.vxc or .npy file, or ``FILE.json#ID`` for a reference robot."""
+    if isinstance(path, str) and ".json#" in path:
+        file, robot_id = path.split("#", 1)
+        return load_reference(file, robot_id)
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix in (".vxa", ".vxc"):
@@ -268,7 +288,8 @@ def load(path) -> np.ndarray:
         except ValueError as e:
             raise MorphologyError(f"{path}: not a readable .npy array ({e})") from None
         return validate(arr, name=str(path))
-    raise MorphologyError(f"{path}: unknown robot file type {suffix!r}; use .vxa, .vxc or .npy")
+    raise MorphologyError(
+        f"{path}: unknown robot file type {suffix!r}; use .vxa, .vxc, .npy or FILE.json#ROBOT_ID")
 
 
 def save(m, path) -> Path:

@@ -74,8 +74,9 @@ def read_table(path, rebuild: str):
 def save_figure(fig, name: str) -> Path:
     """Save a matplotlib figure as figures/<name>.png (and .pdf)."""
     out = figures_dir() / f"{name}.png"
-    fig.savefig(out, dpi=150, bbox_inches="tight")
-    fig.savefig(out.with_suffix(".pdf"), bbox_inches="tight")
+    # No timestamps in the files, so regenerating an unchanged figure leaves git clean.
+    fig.savefig(out, dpi=150, bbox_inches="tight", metadata={"Software": None})
+    fig.savefig(out.with_suffix(".pdf"), bbox_inches="tight", metadata={"CreationDate": None})
     return out
 
 
