@@ -42,14 +42,15 @@ build/notebooks/fig_cell_types.ipynb: data/morphologies/walker.vxa
 test: $(STAMP)
 	$(PY) -m pytest
 
-# --- slow: recompute the cached results in data/ (see data/MANIFEST.md) ------------------
-DATA_TARGETS := data/morphologies/walker.vxa
-data: $(STAMP) $(DATA_TARGETS)
+# --- slow: recompute the cached results in data/ --------------------------------------------
+# The recipes live in data.mk (add yours there, to its DATA_TARGETS), so that `make` never
+# recomputes data just because a fresh clone gave files arbitrary timestamps.
+data: $(STAMP)
+	$(MAKE) -f data.mk
 
-# The best-moving body of Voxelyze's 3D reference set, as a .vxa for pictures and VoxCad.
-data/morphologies/walker.vxa: reference/voxelyze/voxelyze_3d_calibration.json | $(STAMP)
-	mkdir -p $(@D)
-	$(VENV)/bin/softregen convert "$<#3d-1-047" $@
+# A cached result a notebook needs but that is missing: say how to rebuild it.
+data/%:
+	@echo "missing cached result $@: rebuild it with 'make -f data.mk $@' (or 'make data')" >&2; exit 1
 
 bench: $(STAMP)
 	@for b in bench/*.py; do echo "== $$b"; $(PY) $$b || exit 1; done

@@ -52,7 +52,7 @@ if SCALE == "tiny":
     path = morphology.write_vxa(body, paper.scratch_dir("cell_types") / "body.vxa")
 else:
     path = paper.require(paper.data_dir() / "morphologies" / "walker.vxa",
-                         "make data/morphologies/walker.vxa")
+                         "make -f data.mk data/morphologies/walker.vxa")
 m = morphology.read_vxa(path)
 print(path, m.shape, morphology.counts(m))
 
