@@ -1,0 +1,106 @@
+"""Run records and safe writes shared by every long experiment.
+
+Each result the project writes says what made it: the config, the seed, the code version
+(``git describe``), the machine and the wall time. Files are written atomically (a temporary
+file in the same folder, then ``os.replace``), so a run killed mid-write never leaves a
+half-written checkpoint behind.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import platform
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+_ROOT = Path(__file__).resolve().parents[1]
+
+
+def code_version() -> str:
+    """``git describe --always --dirty`` of the source tree, or the package version outside git."""
+    try:
+        out = subprocess.run(["git", "describe", "--always", "--dirty", "--tags"], cwd=_ROOT,
+                             capture_output=True, text=True, timeout=10)
+        if out.returncode == 0 and out.stdout.strip():
+            return out.stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        pass
+    from . import __version__
+
+    return f"softregen-{__version__}"
+
+
+def machine() -> dict:
+    """What the numbers were measured on."""
+    import numpy as np
+
+    info = {"host": socket.gethostname(), "platform": platform.platform(),
+            "processor": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
+            "python": sys.version.split()[0], "numpy": np.__version__}
+    for mod in ("torch", "taichi"):
+        if mod in sys.modules:
+            info[mod] = getattr(sys.modules[mod], "__version__", "?")
+    return info
+
+
+def to_jsonable(obj):
+    """Dataclasses, numpy scalars/arrays, paths and tuples as plain JSON values."""
+    import numpy as np
+
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: to_jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+def record(config=None, seed: int | None = None, **extra) -> dict:
+    """A provenance record: config, seed, code version, machine, start time, plus ``extra``."""
+    rec = {"config": to_jsonable(config), "seed": seed, "code_version": code_version(),
+           "machine": machine(), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    rec.update(to_jsonable(extra))
+    return rec
+
+
+def atomic_write_bytes(path, data: bytes) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    return path
+
+
+def atomic_write_text(path, text: str) -> Path:
+    return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def atomic_write_json(path, obj) -> Path:
+    return atomic_write_text(path, json.dumps(to_jsonable(obj), indent=2, sort_keys=False) + "\n")
+
+
+def atomic_torch_save(obj, path) -> Path:
+    """``torch.save`` to a temporary file, then rename into place."""
+    import io
+
+    import torch
+
+    buf = io.BytesIO()
+    torch.save(obj, buf)
+    return atomic_write_bytes(path, buf.getvalue())
