@@ -58,9 +58,162 @@ def _cmd_convert(args):
     return 0
 
 
+# --- evolve -------------------------------------------------------------------------------
+
+def _add_evolve(sub):
+    p = sub.add_parser("evolve", help="evolve growth NCAs for locomotion (paper section 3)",
+                       description="Evolve growth NCAs whose robots travel far (paper section 3). "
+                                   "Resumable: run the same command again to continue a killed run.")
+    p.add_argument("--dim", type=int, choices=(2, 3), required=True, help="2D sheets or 3D bodies")
+    p.add_argument("--network", choices=("ff", "lstm"), default="ff", help="update network (default ff)")
+    p.add_argument("--seed", type=int, required=True, help="seed of the run (>= 0)")
+    p.add_argument("--generations", type=int, default=None, help="default: the paper's (2D 500, 3D 300)")
+    p.add_argument("--population", type=int, default=None,
+                   help="default: the paper's (2D 300, 3D 100); truncation (20%%) and elitism follow")
+    p.add_argument("--out", required=True, metavar="DIR", help="run folder (created; reused to resume)")
+    p.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="where fitness is evaluated (default local)")
+    p.add_argument("--address", default=None, help="ray: address of an existing cluster (default: start a local one)")
+    p.add_argument("--workers", type=int, default=None, help="ray: chunks per generation (default: cluster CPUs)")
+    p.add_argument("--fitness", choices=("simulator", "stand-in"), default="simulator",
+                   help="simulator (the paper's) or a cheap stand-in for smoke tests")
+    p.add_argument("--sim-time", type=float, default=None, help="override the simulated time, s (toy runs)")
+    p.add_argument("--settle-time", type=float, default=None, help="override the settle time, s (toy runs)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_evolve)
+
+
+def _cmd_evolve(args):
+    from . import backends, evolve
+
+    if args.seed < 0:
+        raise UserError(f"--seed must be >= 0, got {args.seed}")
+    if args.address and args.backend != "ray":
+        raise UserError("--address needs --backend ray")
+    try:
+        config = evolve.EvolutionConfig.paper(
+            args.dim, args.network, population=args.population, generations=args.generations,
+            fitness=args.fitness, sim_time=args.sim_time, settle_time=args.settle_time)
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    try:
+        backend = backends.make_backend(args.backend, config.make_fitness(), address=args.address,
+                                        workers=args.workers)
+    except backends.RayUnavailable as e:
+        raise UserError(str(e)) from None
+    info = {"name": args.backend, "address": args.address, "workers": getattr(backend, "workers", 1)}
+    try:
+        out = evolve.run(config, args.seed, args.out, backend=backend, progress=not args.quiet,
+                         backend_info=info)
+    except evolve.RunFolderError as e:
+        raise UserError(str(e)) from None
+    finally:
+        backend.close()
+    result = evolve.load_run(out)
+    t = result.generations
+    if len(t):
+        print(f"{out}: {len(t)} generations, best fitness {t['best_so_far'].iloc[-1]:.4f}")
+    return 0
+
+
+# --- grow ---------------------------------------------------------------------------------
+
+def _add_grow(sub):
+    p = sub.add_parser("grow", help="grow a robot from an evolved genome",
+                       description="Grow the body an evolved growth NCA develops (10 steps from one cell).")
+    p.add_argument("genome", metavar="GENOME",
+                   help="a run folder (its best genome), a best_genome.npz, or a raw .npy weight vector")
+    p.add_argument("--out", required=True, metavar="ROBOT", help="output body, .vxa or .npy")
+    p.add_argument("--generation", type=int, default=None,
+                   help="with a run folder: the best genome of this generation (default: best ever)")
+    p.add_argument("--dim", type=int, choices=(2, 3), default=None, help="for a raw .npy genome")
+    p.add_argument("--network", choices=("ff", "lstm"), default=None, help="for a raw .npy genome")
+    p.add_argument("--strip", default=None, metavar="PNG", help="also draw the development strip")
+    p.set_defaults(func=_cmd_grow)
+
+
+def _load_grow_genome(args):
+    from pathlib import Path
+
+    import numpy as np
+
+    from . import evolve, growth
+
+    src = Path(args.genome)
+    if not src.exists():
+        raise UserError(f"{src}: no such genome file or run folder")
+    if src.is_dir():
+        if not (src / "config.json").exists():
+            raise UserError(f"{src}: not an evolution run folder (no config.json)")
+        run = evolve.load_run(src)
+        gcfg = run.config.growth_config()
+        if not run.best:
+            raise UserError(f"{src}: the run has no finished generation yet")
+        if args.generation is None:
+            return run.best_genome, gcfg
+        try:
+            return run.best_of(args.generation)[0], gcfg
+        except IndexError as e:
+            raise UserError(str(e)) from None
+    if args.generation is not None:
+        raise UserError("--generation needs a run folder as GENOME")
+    if src.suffix == ".npz":
+        try:
+            genome, gcfg, _ = evolve.load_genome(src)
+        except ValueError as e:
+            raise UserError(str(e)) from None
+        return genome, gcfg
+    if src.suffix == ".npy":
+        if args.dim is None or args.network is None:
+            raise UserError("a raw .npy genome needs --dim and --network")
+        gcfg = growth.GrowthConfig.paper(args.dim, args.network)
+        try:
+            genome = np.load(src, allow_pickle=False)
+        except ValueError as e:
+            raise UserError(f"{src}: not a readable .npy array ({e})") from None
+        if genome.shape != (gcfg.num_params,):
+            raise UserError(f"{src}: a {args.dim}D {args.network} genome has {gcfg.num_params} weights, "
+                            f"the file holds shape {genome.shape}")
+        return genome, gcfg
+    raise UserError(f"{src}: unknown genome file type {src.suffix!r}; use a run folder, .npz or .npy")
+
+
+def _cmd_grow(args):
+    from pathlib import Path
+
+    from . import growth, morphology
+
+    genome, gcfg = _load_grow_genome(args)
+    try:
+        dev = growth.grow_one(genome, gcfg, history=True)
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    body = dev.morphology[0]
+    out = Path(args.out)
+    if out.suffix.lower() in (".vxa", ".vxc"):
+        settings = {"sim_time": 1.25, "settle_time": 1.0} if gcfg.dim == 2 else {}
+        morphology.write_vxa(body, out, **settings)
+    else:
+        morphology.save(body, out)
+    if args.strip:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        from . import render
+
+        fig = plt.figure(figsize=(1.6 * (gcfg.steps + 1), 2.0))
+        render.development_strip(fig, list(dev.types[0]))
+        fig.savefig(args.strip, dpi=120, bbox_inches="tight")
+        plt.close(fig)
+    print(f"{out}: {morphology.num_voxels(body)} voxels, {morphology.counts(body)}")
+    return 0
+
+
 # --- registry -----------------------------------------------------------------------------
 
-SUBCOMMANDS = [_add_info, _add_convert]
+SUBCOMMANDS = [_add_info, _add_convert, _add_evolve, _add_grow]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,261 @@
+"""Fitness of grown bodies, and where it is computed: in this process or across Ray workers.
+
+The paper's fitness (section 3) is the distance a robot's centre of mass travels, in voxel
+lengths, minus 0.0583 per voxel in 3D; a body with no voxels gets 0. ``SimulatorFitness``
+computes it with ``softregen.sim``; ``StandInFitness`` is a cheap, deterministic function of
+the morphology alone, for tests and toy runs that must not wait for physics.
+
+A backend evaluates a batch of morphologies with one of these fitness functions.
+``LocalBackend`` calls it in this process; ``RayBackend`` splits the batch across Ray
+workers (a local Ray instance, or an existing cluster given its address) and reassembles
+the results in order, so both return the same numbers for a deterministic fitness.
+Ray is optional (``pip install 'softregen[ray]'``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import morphology as morph
+from .materials import BONE, MUSCLE, MUSCLE_COUNTER
+
+VOXEL_COST_3D = 0.0583  # the paper's 3D fitness penalty per non-empty voxel
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """Per-robot results of one batch, aligned with the morphologies evaluated."""
+
+    fitness: np.ndarray  # (n,) float64: the GA's objective
+    distance: np.ndarray  # (n,) float64: centre-of-mass travel, voxel lengths
+    diverged: np.ndarray  # (n,) bool: the simulation blew up (fitness 0)
+
+    def __len__(self) -> int:
+        return len(self.fitness)
+
+    @staticmethod
+    def empty(n: int) -> "Evaluation":
+        return Evaluation(np.zeros(n), np.zeros(n), np.zeros(n, dtype=bool))
+
+    def take(self, idx) -> "Evaluation":
+        return Evaluation(self.fitness[idx], self.distance[idx], self.diverged[idx])
+
+    @staticmethod
+    def concat(parts) -> "Evaluation":
+        parts = list(parts)
+        if not parts:
+            return Evaluation.empty(0)
+        return Evaluation(*(np.concatenate([getattr(p, k) for p in parts])
+                            for k in ("fitness", "distance", "diverged")))
+
+
+def _as_bodies(morphologies) -> np.ndarray:
+    bodies = np.asarray(morphologies)
+    if bodies.ndim != 4:
+        raise morph.MorphologyError(
+            f"morphologies must be a (n, z, y, x) array of bodies, got shape {bodies.shape}")
+    if len(bodies):
+        morph.validate(bodies.reshape(-1, *bodies.shape[2:]), name="morphologies")
+    return bodies.astype(np.uint8, copy=False)
+
+
+class SimulatorFitness:
+    """The paper's fitness, from ``softregen.sim`` at the paper's 2D or 3D settings.
+
+    Empty bodies are not simulated (fitness 0). ``sim_overrides`` change SimConfig fields,
+    e.g. ``{"sim_time": 0.2}`` for a short toy run.
+    """
+
+    name = "simulator"
+
+    def __init__(self, dim: int, sim_overrides: dict | None = None):
+        if dim not in (2, 3):
+            raise ValueError(f"dim must be 2 or 3, got {dim!r}")
+        self.dim = dim
+        self.sim_overrides = dict(sim_overrides or {})
+
+    def describe(self) -> dict:
+        return {"name": self.name, "dim": self.dim, "sim_overrides": self.sim_overrides}
+
+    def sim_config(self):
+        from .sim import SimConfig
+
+        base = SimConfig.paper_3d if self.dim == 3 else SimConfig.paper_2d
+        return base(**self.sim_overrides)
+
+    def __call__(self, morphologies) -> Evaluation:
+        bodies = _as_bodies(morphologies)
+        out = Evaluation.empty(len(bodies))
+        alive = np.flatnonzero(bodies.reshape(len(bodies), -1).any(axis=1))
+        if len(alive) == 0:
+            return out
+        from .sim import simulate
+
+        res = simulate([bodies[i] for i in alive], self.sim_config())
+        out.fitness[alive] = np.asarray(res.fitness, dtype=np.float64)
+        out.distance[alive] = np.asarray(res.distance, dtype=np.float64)
+        out.diverged[alive] = np.asarray(res.diverged, dtype=bool)
+        return out
+
+
+class StandInFitness:
+    """A cheap deterministic stand-in for the simulator: a function of the morphology only.
+
+    "Distance" rewards face-adjacent pairs of opposite-phase muscles along x (the kind of
+    antagonistic pair that drives a real walker) and bone on the floor layer, and saturates
+    with size; 3D subtracts the paper's voxel cost. It has no physics: it exists so that the
+    GA, checkpoints and backends can be tested in milliseconds.
+    """
+
+    name = "stand-in"
+
+    def __init__(self, dim: int):
+        if dim not in (2, 3):
+            raise ValueError(f"dim must be 2 or 3, got {dim!r}")
+        self.dim = dim
+
+    def describe(self) -> dict:
+        return {"name": self.name, "dim": self.dim}
+
+    def __call__(self, morphologies) -> Evaluation:
+        b = _as_bodies(morphologies).astype(np.int64)
+        n = len(b)
+        if n == 0:
+            return Evaluation.empty(0)
+        a, c = b[..., :-1], b[..., 1:]
+        pairs = (((a == MUSCLE) & (c == MUSCLE_COUNTER)) | ((a == MUSCLE_COUNTER) & (c == MUSCLE)))
+        pairs = pairs.reshape(n, -1).sum(1)
+        floor_bone = (b[:, 0] == BONE).reshape(n, -1).sum(1)
+        voxels = (b > 0).reshape(n, -1).sum(1)
+        distance = (0.3 * pairs + 0.1 * floor_bone) / (1.0 + 0.02 * voxels)
+        cost = VOXEL_COST_3D * voxels if self.dim == 3 else 0.0
+        fitness = np.where(voxels > 0, distance - cost, 0.0)
+        return Evaluation(fitness.astype(np.float64), distance.astype(np.float64), np.zeros(n, dtype=bool))
+
+
+FITNESS = {"simulator": SimulatorFitness, "stand-in": StandInFitness}
+
+
+def make_fitness(name: str, dim: int, **kwargs):
+    if name not in FITNESS:
+        raise ValueError(f"unknown fitness {name!r}; known: {', '.join(FITNESS)}")
+    return FITNESS[name](dim, **kwargs)
+
+
+# --- backends ------------------------------------------------------------------------------
+
+class LocalBackend:
+    """Evaluate every body in this process."""
+
+    name = "local"
+
+    def __init__(self, fitness):
+        self.fitness = fitness
+
+    def evaluate(self, morphologies) -> Evaluation:
+        return self.fitness(morphologies)
+
+    def close(self):
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class RayUnavailable(ImportError):
+    """Ray is not installed; the message says how to install it."""
+
+
+def _import_ray():
+    try:
+        import ray
+    except ImportError:
+        raise RayUnavailable(
+            "the Ray backend needs Ray, which is not installed: pip install 'softregen[ray]'") from None
+    return ray
+
+
+def _evaluate_chunk(fitness, bodies):
+    """Runs on a Ray worker: one chunk of bodies through the fitness function."""
+    return fitness(bodies)
+
+
+def balanced_chunks(bodies: np.ndarray, n_chunks: int) -> list[np.ndarray]:
+    """Split body indices into ``n_chunks`` groups of similar total voxel count.
+
+    Simulation cost grows with the voxel count, so bodies are dealt out largest first,
+    round robin; each group's indices are returned in increasing order.
+    """
+    n = len(bodies)
+    n_chunks = max(1, min(n_chunks, n))
+    size = (bodies.reshape(n, -1) > 0).sum(1)
+    order = np.argsort(-size, kind="stable")
+    return [np.sort(order[k::n_chunks]) for k in range(n_chunks) if len(order[k::n_chunks])]
+
+
+class RayBackend:
+    """Evaluate bodies on Ray workers, one balanced chunk per worker.
+
+    With ``address`` it joins an existing cluster (``ray start --head`` elsewhere, or
+    ``"auto"``); without, it starts a local Ray instance with ``num_cpus`` CPUs (default: all)
+    and shuts it down on ``close()``. ``workers`` caps the number of chunks per batch
+    (default: the cluster's CPU count).
+    """
+
+    name = "ray"
+
+    def __init__(self, fitness, *, address: str | None = None, num_cpus: int | None = None,
+                 workers: int | None = None):
+        ray = _import_ray()
+        self._ray = ray
+        self.fitness = fitness
+        self._owns = not ray.is_initialized()
+        if self._owns:
+            kwargs = {"include_dashboard": False, "logging_level": "WARNING", "log_to_driver": False}
+            if address:
+                ray.init(address=address, **kwargs)
+            else:
+                ray.init(num_cpus=num_cpus, **kwargs)
+        self.workers = int(workers or max(1, int(ray.cluster_resources().get("CPU", 1))))
+        self._remote = ray.remote(num_cpus=1)(_evaluate_chunk)
+        self._fitness_ref = ray.put(fitness)
+
+    def evaluate(self, morphologies) -> Evaluation:
+        bodies = _as_bodies(morphologies)
+        if len(bodies) == 0:
+            return Evaluation.empty(0)
+        chunks = balanced_chunks(bodies, self.workers)
+        refs = [self._remote.remote(self._fitness_ref, bodies[idx]) for idx in chunks]
+        parts = self._ray.get(refs)
+        out = Evaluation.empty(len(bodies))
+        for idx, part in zip(chunks, parts):
+            out.fitness[idx], out.distance[idx], out.diverged[idx] = part.fitness, part.distance, part.diverged
+        return out
+
+    def close(self):
+        if self._owns and self._ray.is_initialized():
+            self._ray.shutdown()
+        self._owns = False
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def make_backend(name: str, fitness, *, address: str | None = None, num_cpus: int | None = None,
+                 workers: int | None = None):
+    """``local`` or ``ray``; ``address``/``num_cpus``/``workers`` only apply to Ray."""
+    if name == "local":
+        if address:
+            raise ValueError("--address only applies to the ray backend")
+        return LocalBackend(fitness)
+    if name == "ray":
+        return RayBackend(fitness, address=address, num_cpus=num_cpus, workers=workers)
+    raise ValueError(f"unknown backend {name!r}; known: local, ray")

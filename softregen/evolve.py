@@ -1,0 +1,426 @@
+"""Evolution runs: growth NCAs evolved by the GA for locomotion (paper section 3, Figs. 3-4).
+
+One run is an ``EvolutionConfig`` plus a seed. Every generation it grows the whole
+population (``softregen.growth``), evaluates the bodies (``softregen.backends``: distance
+travelled, minus the voxel cost in 3D; empty bodies 0), logs statistics, and hands the
+fitness to the GA (``softregen.ga``). After each generation it writes a checkpoint
+atomically; a run killed at any point and started again with the same folder continues from
+the last checkpoint and ends with exactly the results of an uninterrupted run.
+
+The run folder::
+
+    config.json            the EvolutionConfig, seed, growth settings and fitness function
+    provenance.json        code version, machine, backend, wall time of every session
+    generations.csv        one row per generation: best, mean, quantiles, counts, timings
+    best.npz               per generation: best fitness, distance, morphology and genome id
+                           (into a table of distinct genomes); the best-ever development
+    best_genome.npz        the best-ever genome with its growth settings (softregen grow)
+    checkpoint.npz         everything needed to continue (removed once the run is complete)
+    final_population.npz   the last generation: genomes, fitness, morphologies
+
+Presets: ``paper_2d`` (population 300, 500 generations, sigma 0.03) and ``paper_3d``
+(population 100, top 20 %, 300 generations, sigma 0.1 as in the authors' code; the paper's
+text says 0.03). DESIGN.md leaves two numbers open; we take them from the authors' code:
+2D elitism 1 (their 2D GA) and 3D elitism 20 = the whole top 20 % (their 3D GA). The 2D
+truncation is not given anywhere for population 300; we use the top 20 % (60), as in 3D.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import time
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+
+import numpy as np
+
+from . import ga, growth, provenance
+from .backends import Evaluation, LocalBackend, make_fitness
+
+TRUNCATION_FRACTION = 0.2  # top 20 % become parents (paper, 3D; our choice for 2D)
+TIMING_COLUMNS = ("grow_s", "eval_s", "wall_s")  # the only columns that differ between reruns
+
+
+@dataclass(frozen=True)
+class EvolutionConfig:
+    """One evolution experiment; presets ``paper_2d``, ``paper_3d`` and ``tiny``."""
+
+    dim: int = 2  # 2 (7x7 sheets) or 3 (7x7x7 bodies)
+    network: str = "ff"  # growth NCA update network: "ff" or "lstm"
+    population: int = 300  # individuals per generation
+    generations: int = 500  # generations to run
+    truncation: int = 60  # the top T are parents
+    elitism: int = 1  # the top M pass on unchanged
+    sigma: float = 0.03  # mutation strength over the flattened weights
+    init_scale: float = 0.1  # initial weights N(0, 1) * init_scale
+    fitness: str = "simulator"  # "simulator" (softregen.sim) or "stand-in" (tests, toys)
+    sim_time: float | None = None  # simulator only: override the simulated time (toy runs)
+    settle_time: float | None = None  # simulator only: override the settle time (toy runs)
+    reevaluate_elites: bool = False  # re-simulate elites (the simulator is deterministic)
+
+    def __post_init__(self):
+        growth.GrowthConfig.paper(self.dim, self.network)  # validates dim and network
+        self.ga_params()  # validates the GA numbers
+        if self.generations < 0:
+            raise ValueError(f"generations must be >= 0, got {self.generations}")
+        if self.fitness not in ("simulator", "stand-in"):
+            raise ValueError(f"fitness must be 'simulator' or 'stand-in', got {self.fitness!r}")
+
+    @staticmethod
+    def _selection(dim: int, population: int) -> tuple[int, int]:
+        t = max(1, round(TRUNCATION_FRACTION * population))
+        m = 1 if dim == 2 else min(t, population - 1)
+        return t, min(m, population - 1)
+
+    @classmethod
+    def paper_2d(cls, network: str = "ff", population: int = 300, generations: int = 500,
+                 **overrides) -> "EvolutionConfig":
+        t, m = cls._selection(2, population)
+        return cls(dim=2, network=network, population=population, generations=generations,
+                   truncation=t, elitism=m, sigma=0.03, **overrides)
+
+    @classmethod
+    def paper_3d(cls, network: str = "ff", population: int = 100, generations: int = 300,
+                 **overrides) -> "EvolutionConfig":
+        t, m = cls._selection(3, population)
+        return cls(dim=3, network=network, population=population, generations=generations,
+                   truncation=t, elitism=m, sigma=0.1, **overrides)
+
+    @classmethod
+    def paper(cls, dim: int, network: str = "ff", population: int | None = None,
+              generations: int | None = None, **overrides) -> "EvolutionConfig":
+        """The paper preset for ``dim``; a changed population rescales truncation and elitism."""
+        if dim not in (2, 3):
+            raise ValueError(f"dim must be 2 or 3, got {dim!r}")
+        kw = {k: v for k, v in (("population", population), ("generations", generations)) if v is not None}
+        return (cls.paper_2d if dim == 2 else cls.paper_3d)(network, **kw, **overrides)
+
+    @classmethod
+    def tiny(cls, dim: int = 2, network: str = "ff", fitness: str = "stand-in") -> "EvolutionConfig":
+        """A few seconds' run for tests and SCALE=tiny notebooks."""
+        return cls.paper(dim, network, population=12, generations=4, fitness=fitness)
+
+    def replace(self, **changes) -> "EvolutionConfig":
+        return replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "EvolutionConfig":
+        known = {f.name for f in fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"unknown EvolutionConfig fields {sorted(unknown)}")
+        return cls(**d)
+
+    def growth_config(self) -> growth.GrowthConfig:
+        return growth.GrowthConfig.paper(self.dim, self.network)
+
+    def ga_params(self) -> ga.GAParams:
+        return ga.GAParams(population=self.population, truncation=self.truncation,
+                           elitism=self.elitism, sigma=self.sigma, init_scale=self.init_scale)
+
+    def make_fitness(self):
+        if self.fitness == "stand-in":
+            return make_fitness("stand-in", self.dim)
+        overrides = {k: v for k, v in (("sim_time", self.sim_time), ("settle_time", self.settle_time))
+                     if v is not None}
+        return make_fitness("simulator", self.dim, sim_overrides=overrides)
+
+
+class RunFolderError(ValueError):
+    """The output folder holds something other than this run."""
+
+
+# --- the files of a run folder ---------------------------------------------------------------
+
+def _npz_bytes(**arrays) -> bytes:
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    return buf.getvalue()
+
+
+def _load_npz(path: Path) -> dict:
+    with np.load(path, allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
+
+
+@dataclass
+class _Progress:
+    """What a run has accumulated: restored from and saved to the checkpoint."""
+
+    state: ga.GAState
+    rows: list  # one dict per finished generation
+    best_fitness: list
+    best_distance: list
+    best_morphology: list  # per generation (Z, Y, X) uint8
+    best_genome_id: list  # per generation, index into genomes
+    genomes: list  # distinct best genomes, (num_params,) float32 each
+    elapsed_s: float  # wall time of all sessions so far
+
+
+def _genome_id(p: _Progress, genome: np.ndarray) -> int:
+    if p.genomes and np.array_equal(p.genomes[-1], genome):
+        return len(p.genomes) - 1
+    for i in range(len(p.genomes) - 1, -1, -1):
+        if np.array_equal(p.genomes[i], genome):
+            return i
+    p.genomes.append(genome.copy())
+    return len(p.genomes) - 1
+
+
+def _save_checkpoint(out: Path, p: _Progress, shape, num_params: int):
+    s = p.state
+    data = _npz_bytes(
+        generation=np.int64(s.generation), seed=np.int64(s.seed), population=s.population,
+        fitness=s.fitness, parents=s.parents, elite=s.elite,
+        rows=np.frombuffer(json.dumps(p.rows).encode(), dtype=np.uint8),
+        best_fitness=np.asarray(p.best_fitness, dtype=np.float64),
+        best_distance=np.asarray(p.best_distance, dtype=np.float64),
+        best_morphology=np.asarray(p.best_morphology, dtype=np.uint8).reshape(-1, *shape),
+        best_genome_id=np.asarray(p.best_genome_id, dtype=np.int64),
+        genomes=np.asarray(p.genomes, dtype=np.float32).reshape(-1, num_params),
+        elapsed_s=np.float64(p.elapsed_s))
+    provenance.atomic_write_bytes(out / "checkpoint.npz", data)
+
+
+def _load_checkpoint(out: Path) -> _Progress:
+    z = _load_npz(out / "checkpoint.npz")
+    state = ga.GAState(generation=int(z["generation"]), population=z["population"],
+                       fitness=z["fitness"], parents=z["parents"], elite=z["elite"],
+                       seed=int(z["seed"]))
+    return _Progress(state=state, rows=json.loads(z["rows"].tobytes().decode()),
+                     best_fitness=list(z["best_fitness"]), best_distance=list(z["best_distance"]),
+                     best_morphology=list(z["best_morphology"]),
+                     best_genome_id=[int(i) for i in z["best_genome_id"]],
+                     genomes=list(z["genomes"]), elapsed_s=float(z["elapsed_s"]))
+
+
+def _write_views(out: Path, p: _Progress, gcfg: growth.GrowthConfig):
+    """The human-facing files, rewritten from the checkpointed progress."""
+    import pandas as pd
+
+    provenance.atomic_write_text(out / "generations.csv", pd.DataFrame(p.rows).to_csv(index=False))
+    arrays = dict(generation=np.arange(len(p.best_fitness)),
+                  fitness=np.asarray(p.best_fitness, dtype=np.float64),
+                  distance=np.asarray(p.best_distance, dtype=np.float64),
+                  morphology=np.asarray(p.best_morphology, dtype=np.uint8).reshape(-1, *gcfg.body_shape),
+                  genome_id=np.asarray(p.best_genome_id, dtype=np.int64),
+                  genomes=np.asarray(p.genomes, dtype=np.float32).reshape(-1, gcfg.num_params))
+    if p.best_fitness:
+        g = int(np.argmax(p.best_fitness))  # first generation reaching the best-ever fitness
+        dev = growth.grow_one(p.genomes[p.best_genome_id[g]], gcfg, history=True)
+        arrays.update(best_generation=np.int64(g), best_genome=p.genomes[p.best_genome_id[g]],
+                      history_types=dev.types[0], history_alpha=dev.alpha[0])
+        save_genome(out / "best_genome.npz", p.genomes[p.best_genome_id[g]], gcfg,
+                    fitness=p.best_fitness[g], generation=g)
+    provenance.atomic_write_bytes(out / "best.npz", _npz_bytes(**arrays))
+
+
+def save_genome(path, genome, gcfg: growth.GrowthConfig, **info) -> Path:
+    """A self-describing genome file: the weights plus the growth settings they belong to."""
+    return provenance.atomic_write_bytes(Path(path), _npz_bytes(
+        genome=np.asarray(genome, dtype=np.float32),
+        growth=np.frombuffer(json.dumps(gcfg.to_dict()).encode(), dtype=np.uint8),
+        info=np.frombuffer(json.dumps(provenance.to_jsonable(info)).encode(), dtype=np.uint8)))
+
+
+def load_genome(path) -> tuple[np.ndarray, growth.GrowthConfig, dict]:
+    """Read a genome file written by ``save_genome`` (e.g. a run's best_genome.npz)."""
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no such genome file")
+    try:
+        z = _load_npz(path)
+        gcfg = growth.GrowthConfig(**json.loads(z["growth"].tobytes().decode()))
+        info = json.loads(z["info"].tobytes().decode()) if "info" in z else {}
+        genome = z["genome"]
+    except (KeyError, ValueError, TypeError, OSError) as e:
+        raise ValueError(f"{path}: not a genome file written by softregen evolve ({e})") from None
+    if genome.shape != (gcfg.num_params,):
+        raise ValueError(f"{path}: genome has {genome.shape} weights, its growth settings need {gcfg.num_params}")
+    return genome, gcfg, info
+
+
+def _stats_row(gen: int, ev: Evaluation, bodies: np.ndarray, best_so_far: float, n_eval: int,
+               n_unique: int, grow_s: float, eval_s: float, wall_s: float) -> dict:
+    f = ev.fitness
+    voxels = (bodies.reshape(len(bodies), -1) > 0).sum(1)
+    b = int(ga.ranking(f)[0])
+    q = np.quantile(f, [0.1, 0.25, 0.5, 0.75, 0.9])
+    return {"generation": gen, "best": float(f[b]), "mean": float(f.mean()), "std": float(f.std()),
+            "min": float(f.min()), "q10": float(q[0]), "q25": float(q[1]), "median": float(q[2]),
+            "q75": float(q[3]), "q90": float(q[4]), "best_so_far": float(max(best_so_far, f[b])),
+            "best_distance": float(ev.distance[b]), "best_voxels": int(voxels[b]),
+            "mean_voxels": float(voxels.mean()), "empty": int((voxels == 0).sum()),
+            "diverged": int(ev.diverged.sum()), "simulated": int(n_eval), "distinct_bodies": int(n_unique),
+            "grow_s": round(grow_s, 4), "eval_s": round(eval_s, 4), "wall_s": round(wall_s, 4)}
+
+
+def evaluate_population(bodies: np.ndarray, known: np.ndarray, backend) -> tuple[Evaluation, int, int]:
+    """Fitness of every body; bodies with known fitness (elites) and duplicates are not re-run.
+
+    Returns the evaluation, the number of bodies actually evaluated and the number of
+    distinct bodies. Elites keep the fitness they were given; their distance and divergence
+    are then taken from an identical evaluated body if there is one, else left at 0/False.
+    """
+    n = len(bodies)
+    flat = bodies.reshape(n, -1)
+    todo = np.flatnonzero(np.isnan(known))
+    _, first, inverse = np.unique(flat, axis=0, return_index=True, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    # Evaluate each distinct body once, if any individual with that body needs it.
+    need = np.unique(inverse[todo])
+    reps = first[need]
+    ev = backend.evaluate(bodies[reps]) if len(reps) else Evaluation.empty(0)
+    out = Evaluation.empty(n)
+    slot = np.full(len(first), -1)
+    slot[need] = np.arange(len(need))
+    s = slot[inverse]
+    has = s >= 0
+    out.fitness[has], out.distance[has], out.diverged[has] = ev.fitness[s[has]], ev.distance[s[has]], ev.diverged[s[has]]
+    elite = ~np.isnan(known)
+    out.fitness[elite] = known[elite]
+    return out, len(reps), len(first)
+
+
+def _read_config(out: Path) -> tuple[EvolutionConfig, int]:
+    d = json.loads((out / "config.json").read_text())
+    return EvolutionConfig.from_dict(d["config"]), int(d["seed"])
+
+
+def run(config: EvolutionConfig, seed: int, out, *, backend=None, progress: bool = True,
+        stop_after: int | None = None, backend_info: dict | None = None) -> Path:
+    """Run (or continue) an evolution in folder ``out``; returns the folder.
+
+    ``backend`` evaluates bodies (default: this process, with the config's fitness
+    function). ``stop_after`` ends the session after that many generations, as a kill
+    would (tests use it); calling ``run`` again continues.
+    """
+    from tqdm.auto import tqdm
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    gcfg, params = config.growth_config(), config.ga_params()
+    if (out / "config.json").exists():
+        old_cfg, old_seed = _read_config(out)
+        if old_cfg != config or old_seed != seed:
+            raise RunFolderError(
+                f"{out} holds a run with a different config or seed (seed {old_seed}, "
+                f"{old_cfg}); use another --out folder")
+    else:
+        if any(out.iterdir()):
+            raise RunFolderError(f"{out} is not empty and holds no evolution run; use an empty or new folder")
+        provenance.atomic_write_json(out / "config.json", {
+            "config": config.to_dict(), "seed": seed, "growth": gcfg.to_dict(),
+            "num_params": gcfg.num_params, "fitness": config.make_fitness().describe()})
+
+    prov_path = out / "provenance.json"
+    prov = json.loads(prov_path.read_text()) if prov_path.exists() else provenance.record(config, seed)
+    if prov.get("status") == "complete" and not (out / "checkpoint.npz").exists():
+        return out  # nothing left to do
+    session = {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "code_version": provenance.code_version(),
+               "machine": provenance.machine(), "backend": backend_info or {"name": getattr(backend, "name", "local")}}
+    prov.setdefault("sessions", []).append(session)
+    prov["status"] = "running"
+    provenance.atomic_write_json(prov_path, prov)
+
+    if (out / "checkpoint.npz").exists():
+        p = _load_checkpoint(out)
+    else:
+        p = _Progress(state=ga.init(params, gcfg.num_params, seed), rows=[], best_fitness=[],
+                      best_distance=[], best_morphology=[], best_genome_id=[], genomes=[], elapsed_s=0.0)
+    start = p.state.generation
+    own_backend = backend is None
+    backend = backend or LocalBackend(config.make_fitness())
+    t_session = time.perf_counter()
+    done = 0
+    bar = tqdm(total=config.generations, initial=start, disable=not progress, unit="gen",
+               desc=f"evolve {config.dim}D {config.network} seed {seed}")
+    try:
+        while p.state.generation < config.generations:
+            if stop_after is not None and done >= stop_after:
+                break
+            t0 = time.perf_counter()
+            genomes = ga.ask(p.state)
+            bodies = growth.grow(genomes, gcfg, threads=1).morphology
+            t1 = time.perf_counter()
+            known = p.state.fitness if not config.reevaluate_elites else np.full(len(genomes), np.nan)
+            ev, n_eval, n_unique = evaluate_population(bodies, known, backend)
+            t2 = time.perf_counter()
+            gen = p.state.generation
+            b = int(ga.ranking(ev.fitness)[0])
+            best_so_far = max(p.best_fitness) if p.best_fitness else -np.inf
+            p.best_fitness.append(float(ev.fitness[b]))
+            p.best_distance.append(float(ev.distance[b]))
+            p.best_morphology.append(bodies[b])
+            p.best_genome_id.append(_genome_id(p, genomes[b]))
+            p.state = ga.tell(p.state, params, ev.fitness)
+            t3 = time.perf_counter()
+            p.rows.append(_stats_row(gen, ev, bodies, best_so_far, n_eval, n_unique, t1 - t0, t2 - t1, t3 - t0))
+            p.elapsed_s += t3 - t0
+            if gen == config.generations - 1:  # written before the checkpoint that ends the run
+                provenance.atomic_write_bytes(out / "final_population.npz", _npz_bytes(
+                    generation=np.int64(gen), population=genomes, fitness=ev.fitness,
+                    distance=ev.distance, diverged=ev.diverged, morphology=bodies))
+            _write_views(out, p, gcfg)
+            _save_checkpoint(out, p, gcfg.body_shape, gcfg.num_params)
+            done += 1
+            bar.update(1)
+            bar.set_postfix(best=f"{p.rows[-1]['best']:.3f}", mean=f"{p.rows[-1]['mean']:.3f}")
+    finally:
+        bar.close()
+        if own_backend:
+            backend.close()
+
+    session["generations"] = [start, p.state.generation]
+    session["wall_s"] = round(time.perf_counter() - t_session, 3)
+    prov["wall_s"] = round(sum(s.get("wall_s", 0.0) for s in prov["sessions"]), 3)
+    prov["generation_s_total"] = round(p.elapsed_s, 3)
+    if p.state.generation >= config.generations:
+        if config.generations == 0:
+            _write_views(out, p, gcfg)
+        (out / "checkpoint.npz").unlink(missing_ok=True)
+        prov["status"] = "complete"
+    else:
+        prov["status"] = "stopped"
+    provenance.atomic_write_json(prov_path, prov)
+    return out
+
+
+# --- reading a run back ------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class RunResult:
+    """A finished (or stopped) run folder, loaded."""
+
+    path: Path
+    config: EvolutionConfig
+    seed: int
+    generations: "object"  # pandas DataFrame, one row per generation
+    best: dict  # arrays of best.npz
+
+    @property
+    def best_genome(self) -> np.ndarray:
+        return self.best["best_genome"]
+
+    def best_of(self, generation: int) -> tuple[np.ndarray, np.ndarray]:
+        """(genome, morphology) of the best individual of one generation."""
+        n = len(self.best["fitness"])
+        if not -n <= generation < n:
+            raise IndexError(f"generation {generation} not in this run (0..{n - 1})")
+        return self.best["genomes"][self.best["genome_id"][generation]], self.best["morphology"][generation]
+
+
+def load_run(path) -> RunResult:
+    path = Path(path)
+    if not (path / "config.json").exists():
+        raise FileNotFoundError(f"{path} is not an evolution run folder (no config.json)")
+    import pandas as pd
+
+    config, seed = _read_config(path)
+    table = pd.read_csv(path / "generations.csv") if (path / "generations.csv").exists() else pd.DataFrame()
+    best = _load_npz(path / "best.npz") if (path / "best.npz").exists() else {}
+    return RunResult(path=path, config=config, seed=seed, generations=table, best=best)

@@ -1,0 +1,354 @@
+"""Evolvable growth NCAs: the development of a soft robot from one cell (paper section 3).
+
+Each cell of the growth grid holds a cell type (0-4) and an alpha ("maturation") value. At
+every development step a cell looks at its Moore neighbourhood (3x3 in 2D, 3x3x3 in 3D) of
+(type, alpha) pairs, divided by 3, and a small network maps those 18 or 54 numbers to six
+outputs: the new type is the argmax of the first five, the new alpha the sigmoid of the last.
+A cell is alive only if some alpha in its neighbourhood exceeds 0.1; dead cells become empty
+(alpha 0, and for the recurrent network a zero memory). Updates are synchronous and
+deterministic. Development starts from one soft passive cell (type 1, alpha 1) in the centre
+and runs 10 steps; the 11 states are kept for the paper's development strips (Figs. 3a, 4a).
+
+Two update networks, as in the paper and the authors' code:
+
+* feed-forward ``ff``: Linear(in, 64)-tanh-Linear(64, 64)-tanh-Linear(64, 6);
+* recurrent ``lstm``: Linear(in, 32)-tanh-LSTM(32 -> 64)-Linear(64, 6), where every cell
+  keeps its own LSTM memory (h, c) across steps. As in the authors' code the memory starts
+  at ones and is reset to zero in dead cells.
+
+A genome is the flat vector of the network's weights, laid out exactly as
+``torch.nn.utils.parameters_to_vector`` lays out the equivalent torch modules (weight
+(out, in), then bias, layer by layer; LSTM gates in torch's i, f, g, o order).
+
+The whole population grows at once: every step is a handful of batched matrix products
+(``torch.bmm``) over per-individual weights, with no Python loop over individuals or cells.
+Cells dead in every individual are skipped, which saves the first steps most of their work.
+
+Grids: 2D robots grow on a 7x7 sheet (zero padding outside), 3D robots on a 9x9x9 grid
+whose one-cell border is never updated, as in the authors' code; the body is the updated
+region, 1x7x7 or 7x7x7 in ``m[z, y, x]`` order. In 3D the authors' code also emptied, after
+growth, every voxel without a face neighbour (single voxels and voxels touching the rest
+only along an edge or corner); ``prune_unattached`` does the same.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import math
+from dataclasses import asdict, dataclass, replace
+
+import numpy as np
+import torch
+
+from .materials import NUM_CELL_TYPES, SOFT
+
+NETWORKS = ("ff", "lstm")
+
+
+@dataclass(frozen=True)
+class GrowthConfig:
+    """How a growth NCA develops a body; presets ``paper_2d`` and ``paper_3d``."""
+
+    dim: int = 3  # 2 (flat sheet) or 3
+    network: str = "ff"  # "ff" (feed-forward) or "lstm" (recurrent, per-cell memory)
+    grid: int = 9  # cells per side of the growth grid
+    margin: int = 1  # border cells never updated (3D: 1, so 7x7x7 of 9x9x9 grow)
+    steps: int = 10  # development steps (the history holds steps + 1 states)
+    hidden: int = 64  # hidden width (ff: both layers; lstm: the LSTM's memory)
+    lstm_input: int = 32  # lstm only: width of the tanh layer feeding the LSTM
+    lstm_init: float = 1.0  # lstm only: initial h and c of every cell (authors' code: ones)
+    input_scale: float = 1.0 / 3.0  # the network sees (type, alpha) * input_scale
+    alive_threshold: float = 0.1  # a cell lives if some neighbourhood alpha exceeds this
+    prune_unattached: bool = True  # empty voxels with no face neighbour after growth
+
+    def __post_init__(self):
+        if self.dim not in (2, 3):
+            raise ValueError(f"dim must be 2 or 3, got {self.dim!r}")
+        if self.network not in NETWORKS:
+            raise ValueError(f"network must be one of {NETWORKS}, got {self.network!r}")
+        if self.grid < 1 or self.margin < 0 or self.grid - 2 * self.margin < 1:
+            raise ValueError(f"grid {self.grid} with margin {self.margin} leaves no cell to grow")
+        if (self.grid - 2 * self.margin) % 2 == 0:
+            raise ValueError(f"the grown region ({self.grid - 2 * self.margin} cells a side) "
+                             "must be odd so that the seed sits in its centre")
+        if self.steps < 0:
+            raise ValueError(f"steps must be >= 0, got {self.steps}")
+
+    @classmethod
+    def paper_2d(cls, network: str = "ff") -> "GrowthConfig":
+        """7x7 sheet, 3x3 neighbourhood (18 inputs), 10 steps."""
+        return cls(dim=2, network=network, grid=7, margin=0, prune_unattached=False)
+
+    @classmethod
+    def paper_3d(cls, network: str = "ff") -> "GrowthConfig":
+        """9x9x9 grid of which the inner 7x7x7 grows, 3x3x3 neighbourhood (54 inputs), 10 steps."""
+        return cls(dim=3, network=network, grid=9, margin=1, prune_unattached=True)
+
+    @classmethod
+    def paper(cls, dim: int, network: str = "ff") -> "GrowthConfig":
+        if dim not in (2, 3):
+            raise ValueError(f"dim must be 2 or 3, got {dim!r}")
+        return cls.paper_2d(network) if dim == 2 else cls.paper_3d(network)
+
+    def replace(self, **changes) -> "GrowthConfig":
+        return replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @property
+    def side(self) -> int:
+        """Cells per side of the body (the updated region)."""
+        return self.grid - 2 * self.margin
+
+    @property
+    def body_shape(self) -> tuple[int, int, int]:
+        """Shape ``(z, y, x)`` of a grown morphology: (1, 7, 7) in 2D, (7, 7, 7) in 3D."""
+        s = self.side
+        return (1, s, s) if self.dim == 2 else (s, s, s)
+
+    @property
+    def num_inputs(self) -> int:
+        return 2 * 3 ** self.dim
+
+    @property
+    def num_outputs(self) -> int:
+        return NUM_CELL_TYPES + 1
+
+    @property
+    def num_params(self) -> int:
+        return sum(math.prod(shape) for _, shape in param_layout(self))
+
+
+def param_layout(config: GrowthConfig) -> list[tuple[str, tuple[int, ...]]]:
+    """Names and shapes of the weights, in genome order (torch's parameters_to_vector order)."""
+    n_in, n_out, h = config.num_inputs, config.num_outputs, config.hidden
+    if config.network == "ff":
+        return [("l1.weight", (h, n_in)), ("l1.bias", (h,)),
+                ("l2.weight", (h, h)), ("l2.bias", (h,)),
+                ("l3.weight", (n_out, h)), ("l3.bias", (n_out,))]
+    k = config.lstm_input
+    return [("l1.weight", (k, n_in)), ("l1.bias", (k,)),
+            ("lstm.weight_ih", (4 * h, k)), ("lstm.weight_hh", (4 * h, h)),
+            ("lstm.bias_ih", (4 * h,)), ("lstm.bias_hh", (4 * h,)),
+            ("l2.weight", (n_out, h)), ("l2.bias", (n_out,))]
+
+
+def unflatten(genomes: torch.Tensor, config: GrowthConfig) -> dict[str, torch.Tensor]:
+    """Views of a (P, num_params) genome batch as per-individual weights (P, *shape)."""
+    out, i = {}, 0
+    for name, shape in param_layout(config):
+        n = math.prod(shape)
+        out[name] = genomes[:, i:i + n].reshape(genomes.shape[0], *shape)
+        i += n
+    return out
+
+
+@dataclass(frozen=True)
+class Development:
+    """Result of growing a population: final bodies and, if asked for, the whole history."""
+
+    morphology: np.ndarray  # (P, Z, Y, X) uint8: the grown bodies (after pruning, if any)
+    types: np.ndarray | None = None  # (P, steps + 1, Z, Y, X) uint8 cell types per step
+    alpha: np.ndarray | None = None  # (P, steps + 1, Z, Y, X) float32 alpha per step
+
+    def __len__(self) -> int:
+        return len(self.morphology)
+
+
+def _as_genome_batch(genomes, config: GrowthConfig) -> torch.Tensor:
+    g = torch.as_tensor(np.asarray(genomes, dtype=np.float32) if not torch.is_tensor(genomes) else genomes)
+    if g.ndim == 1:
+        g = g[None]
+    if g.ndim != 2 or g.shape[1] != config.num_params:
+        raise ValueError(
+            f"genomes must have shape (population, {config.num_params}) for a {config.dim}D "
+            f"{config.network} growth NCA, got {tuple(g.shape)}")
+    if not torch.isfinite(g).all():
+        raise ValueError("genomes hold non-finite weights (nan or inf)")
+    return g.to(torch.float32).contiguous()
+
+
+@functools.lru_cache(maxsize=None)
+def _layout(config: GrowthConfig):
+    """Flat indices for gathering neighbourhoods from a (P, 2 * cells) padded state.
+
+    The state of a population is one (P, 2 * Gp**dim) tensor: all types, then all alphas, on
+    the growth grid padded by one empty cell a side (Gp = grid + 2). Returns the padded flat
+    positions of the N updated cells (raster order z, y, x), the (N, 2 * 3**dim) indices of
+    their neighbourhoods (27 types then 27 alphas in 3D, each in raster order of the 3x3x3
+    offsets, as the authors flattened them, then the constant 1), the seed's position and
+    the number of padded cells.
+    """
+    d, m, s, gp = config.dim, config.margin, config.side, config.grid + 2
+    strides = np.array([gp ** (d - 1 - k) for k in range(d)])
+    cells = np.stack(np.meshgrid(*[np.arange(s)] * d, indexing="ij"), -1).reshape(-1, d) + m + 1
+    offsets = np.stack(np.meshgrid(*[np.arange(-1, 2)] * d, indexing="ij"), -1).reshape(-1, d)
+    region = cells @ strides
+    hood = (cells[:, None, :] + offsets[None]) @ strides  # (N, 3**d) padded positions
+    # A last column indexes a constant 1 kept at the end of the state, so that the first
+    # layer's bias rides along in its matrix product.
+    one = np.full((len(cells), 1), 2 * gp ** d)
+    idx = np.concatenate([hood, hood + gp ** d, one], axis=1)
+    centre = int((np.full(d, config.grid // 2 + 1)) @ strides)
+    return torch.as_tensor(region), torch.as_tensor(idx), centre, gp ** d
+
+
+def _linear(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Per-individual affine map: x (P, N, in), w (P, out, in), b (P, out) -> (P, N, out)."""
+    return torch.baddbmm(b[:, None, :], x, w.transpose(1, 2))
+
+
+def _ff(params, x):
+    h = torch.tanh(torch.bmm(x, params["l1.weight"].transpose(1, 2)))
+    h = torch.tanh(_linear(h, params["l2.weight"], params["l2.bias"]))
+    return _linear(h, params["l3.weight"], params["l3.bias"])
+
+
+def _lstm(params, x, h, c):
+    """One LSTM step per cell (torch's equations, gate order i, f, g, o)."""
+    x = torch.tanh(torch.bmm(x, params["l1.weight"].transpose(1, 2)))
+    gates = (_linear(x, params["lstm.weight_ih"], params["lstm.bias_ih"] + params["lstm.bias_hh"])
+             + torch.bmm(h, params["lstm.weight_hh"].transpose(1, 2)))
+    i, f, g, o = gates.chunk(4, dim=2)
+    c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
+    h = torch.sigmoid(o) * torch.tanh(c)
+    return _linear(h, params["l2.weight"], params["l2.bias"]), h, c
+
+
+def prune_unattached(bodies: np.ndarray) -> np.ndarray:
+    """Empty every voxel of (P, Z, Y, X) bodies that has no non-empty face neighbour."""
+    filled = np.pad(bodies > 0, [(0, 0), (1, 1), (1, 1), (1, 1)])
+    c = filled[:, 1:-1, 1:-1, 1:-1]
+    touching = np.zeros_like(c)
+    for axis in (1, 2, 3):
+        for shift in (-1, 1):
+            touching |= np.roll(filled, shift, axis=axis)[:, 1:-1, 1:-1, 1:-1]
+    return np.where(c & touching, bodies, 0).astype(np.uint8)
+
+
+# Individuals grown together in one batch of tensor ops. The whole population is split into
+# chunks of this size only so that each chunk's activations stay in the CPU cache (about 3x
+# faster than one population-wide batch on the 2-core development machine).
+CHUNK = 64
+
+
+@contextlib.contextmanager
+def _torch_threads(n: int | None):
+    """Run torch ops with ``n`` intra-op threads, restoring the previous setting after."""
+    before = torch.get_num_threads()
+    if n is not None and n != before:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        if torch.get_num_threads() != before:
+            torch.set_num_threads(before)
+
+
+@torch.no_grad()
+def grow(genomes, config: GrowthConfig, *, history: bool = False, chunk: int = CHUNK,
+         threads: int | None = None) -> Development:
+    """Grow every genome of a (P, num_params) batch for ``config.steps`` steps.
+
+    Returns the final bodies as (P, Z, Y, X) uint8 morphologies; with ``history=True`` also
+    the cell types and alphas of the body region at every step (step 0 is the seed). The
+    history is the raw development: ``prune_unattached`` applies to the final bodies only.
+
+    ``threads`` sets torch's thread count for the call (default: torch's setting, but one
+    thread for a batch smaller than one chunk, whose ops are too small to share: on a busy
+    machine, waiting for a second thread costs far more than it saves).
+    """
+    g = _as_genome_batch(genomes, config)
+    if threads is None and len(g) < chunk:
+        threads = 1
+    with _torch_threads(threads):
+        parts = [_grow_batch(g[i:i + chunk], config, history) for i in range(0, max(len(g), 1), chunk)]
+    body = np.concatenate([q[0] for q in parts])
+    if config.prune_unattached:
+        body = prune_unattached(body)
+    if not history:
+        return Development(morphology=body)
+    return Development(morphology=body, types=np.concatenate([q[1] for q in parts]),
+                       alpha=np.concatenate([q[2] for q in parts]))
+
+
+def _grow_batch(g: torch.Tensor, config: GrowthConfig, history: bool):
+    """Develop one batch of genomes: every step is a gather and a few batched matrix products."""
+    params = dict(unflatten(g, config))
+    # Inputs are scaled once, in the weights; the bias becomes the weight of a constant input.
+    params["l1.weight"] = torch.cat([params["l1.weight"] * config.input_scale,
+                                     params["l1.bias"][:, :, None]], dim=2)
+    p, k = g.shape[0], 3 ** config.dim
+    region, idx, centre, cells_padded = _layout(config)
+    n = len(region)
+    shape = config.body_shape
+
+    state = torch.zeros((p, 2 * cells_padded + 1), dtype=torch.float32)  # types, alphas, 1
+    state[:, -1] = 1.0
+    state[:, centre] = float(SOFT)
+    state[:, cells_padded + centre] = 1.0
+    if config.network == "lstm":
+        h = torch.full((p, n, config.hidden), config.lstm_init)
+        c = torch.full((p, n, config.hidden), config.lstm_init)
+    full_idx = idx.reshape(1, -1).expand(p, -1)
+    hist_t, hist_a = [], []
+
+    def record():
+        if history:
+            hist_t.append(state[:, region].to(torch.uint8))
+            hist_a.append(state[:, cells_padded + region])
+
+    record()
+    for _ in range(config.steps):
+        x = torch.gather(state, 1, full_idx).view(p, n, 2 * k + 1)  # (P, N, 2 * 3**d + 1)
+        alive = x[:, :, k:2 * k].amax(dim=2) > config.alive_threshold  # (P, N)
+        # Only cells alive in some individual need the network (dead cells become empty);
+        # early in development that is a small box around the seed.
+        anyone = alive.any(dim=0)
+        every = bool(anyone.all())
+        if not every:
+            cells = anyone.nonzero().squeeze(1)
+            x, live = x[:, cells], alive[:, cells]
+        else:
+            live = alive
+        if config.network == "ff":
+            out = _ff(params, x)
+        else:
+            out, h_new, c_new = _lstm(params, x, h if every else h[:, cells], c if every else c[:, cells])
+            keep = live[..., None]
+            if every:
+                h, c = torch.where(keep, h_new, 0.0), torch.where(keep, c_new, 0.0)
+            else:
+                h, c = torch.zeros_like(h), torch.zeros_like(c)
+                h[:, cells] = torch.where(keep, h_new, 0.0)
+                c[:, cells] = torch.where(keep, c_new, 0.0)
+        new_t = torch.where(live, out[..., :NUM_CELL_TYPES].argmax(dim=2).to(torch.float32), 0.0)
+        new_a = torch.where(live, torch.sigmoid(out[..., NUM_CELL_TYPES]), 0.0)
+        if not every:
+            new_t = torch.zeros((p, n)).index_copy_(1, cells, new_t)
+            new_a = torch.zeros((p, n)).index_copy_(1, cells, new_a)
+        state = state.clone()
+        state.index_copy_(1, region, new_t)
+        state.index_copy_(1, cells_padded + region, new_a)
+        record()
+
+    body = state[:, region].to(torch.uint8).reshape(p, *shape).numpy()
+    if not history:
+        return body, None, None
+    return (body, torch.stack(hist_t, dim=1).reshape(p, -1, *shape).numpy(),
+            torch.stack(hist_a, dim=1).reshape(p, -1, *shape).numpy())
+
+
+def grow_one(genome, config: GrowthConfig, *, history: bool = True) -> Development:
+    """Grow one genome; the result's arrays keep a leading population axis of length 1."""
+    g = np.asarray(genome, dtype=np.float32)
+    if g.ndim != 1:
+        raise ValueError(f"a genome is a flat weight vector, got shape {g.shape}")
+    return grow(g[None], config, history=history)
+
+
+def random_genomes(n: int, config: GrowthConfig, rng: np.random.Generator, scale: float = 0.1) -> np.ndarray:
+    """``n`` genomes with weights N(0, 1) * scale, the paper's initial population."""
+    return (rng.standard_normal((n, config.num_params)) * scale).astype(np.float32)

@@ -1,0 +1,233 @@
+"""Evolution runs: outputs, resuming after a kill, elite reuse, and the evolve/grow commands."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from softregen import backends, cli, evolve, growth, morphology
+from softregen.evolve import EvolutionConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _config(**kw):
+    base = dict(population=12, generations=6, fitness="stand-in")
+    base.update(kw)
+    return EvolutionConfig.paper(base.pop("dim", 2), base.pop("network", "ff"), **base)
+
+
+def _results(path: Path) -> dict:
+    """Everything a run produces that must not depend on interruptions (timings excluded)."""
+    table = pd.read_csv(path / "generations.csv").drop(columns=list(evolve.TIMING_COLUMNS))
+    with np.load(path / "best.npz") as z:
+        best = {k: z[k] for k in z.files}
+    with np.load(path / "final_population.npz") as z:
+        final = {k: z[k] for k in z.files}
+    return {"table": table, "best": best, "final": final}
+
+
+def _assert_same(a: dict, b: dict):
+    pd.testing.assert_frame_equal(a["table"], b["table"])
+    for part in ("best", "final"):
+        assert a[part].keys() == b[part].keys()
+        for k in a[part]:
+            np.testing.assert_array_equal(a[part][k], b[part][k], err_msg=f"{part}[{k}]")
+
+
+def test_run_writes_the_run_folder(tmp_path):
+    config = _config()
+    out = evolve.run(config, 3, tmp_path / "run", progress=False)
+    for name in ("config.json", "provenance.json", "generations.csv", "best.npz", "best_genome.npz",
+                 "final_population.npz"):
+        assert (out / name).exists(), name
+    assert not (out / "checkpoint.npz").exists()
+    prov = json.loads((out / "provenance.json").read_text())
+    assert prov["status"] == "complete" and prov["seed"] == 3 and prov["code_version"]
+    assert prov["wall_s"] > 0 and prov["machine"]["cpus"]
+    run = evolve.load_run(out)
+    assert run.config == config and run.seed == 3
+    t = run.generations
+    assert list(t["generation"]) == list(range(6))
+    assert (np.diff(t["best_so_far"]) >= 0).all()
+    assert (t["best"] >= t["q90"]).all() and (t["q90"] >= t["median"]).all() and (t["median"] >= t["min"]).all()
+    # With elitism and a deterministic fitness the best never gets worse.
+    assert (np.diff(t["best"]) >= 0).all()
+    # The stored best genome regrows the stored best body.
+    g = int(run.best["best_generation"])
+    genome, body = run.best_of(g)
+    np.testing.assert_array_equal(growth.grow_one(genome, config.growth_config()).morphology[0], body)
+    assert run.best["history_types"].shape == (11, 1, 7, 7)
+
+
+def test_resumed_run_ends_identical_to_an_uninterrupted_one(tmp_path):
+    config = _config(dim=3, population=10, generations=5)
+    full = evolve.run(config, 7, tmp_path / "full", progress=False)
+    part = tmp_path / "part"
+    evolve.run(config, 7, part, progress=False, stop_after=2)
+    assert json.loads((part / "provenance.json").read_text())["status"] == "stopped"
+    assert len(pd.read_csv(part / "generations.csv")) == 2
+    evolve.run(config, 7, part, progress=False, stop_after=1)
+    evolve.run(config, 7, part, progress=False)
+    _assert_same(_results(full), _results(part))
+    prov = json.loads((part / "provenance.json").read_text())
+    assert [s["generations"] for s in prov["sessions"]] == [[0, 2], [2, 3], [3, 5]]
+    # Running a finished run again changes nothing.
+    evolve.run(config, 7, part, progress=False)
+    _assert_same(_results(full), _results(part))
+
+
+_KILLABLE = """
+import sys, time
+from softregen import backends, evolve
+
+class Slow(backends.LocalBackend):
+    def evaluate(self, bodies):
+        time.sleep(0.15)
+        return super().evaluate(bodies)
+
+config = evolve.EvolutionConfig.from_dict({config!r})
+evolve.run(config, 11, sys.argv[1], backend=Slow(config.make_fitness()), progress=False)
+"""
+
+
+@pytest.mark.slow
+def test_a_killed_process_resumes_to_the_same_result(tmp_path):
+    config = _config(generations=8)
+    full = evolve.run(config, 11, tmp_path / "full", progress=False)
+    out = tmp_path / "killed"
+    script = _KILLABLE.format(config=config.to_dict())
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    for delay in (0.3, 0.45):  # kill twice, at arbitrary moments (mid-generation, mid-write)
+        proc = subprocess.Popen([sys.executable, "-c", script, str(out)], env=env)
+        deadline = time.time() + 60
+        while not (out / "checkpoint.npz").exists() and time.time() < deadline and proc.poll() is None:
+            time.sleep(0.02)
+        time.sleep(delay)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    assert not (out / "final_population.npz").exists(), "the run finished before it was killed"
+    evolve.run(config, 11, out, progress=False)
+    _assert_same(_results(full), _results(out))
+
+
+def test_elites_are_not_re_evaluated_and_reuse_changes_nothing(tmp_path):
+    config = _config(population=10, generations=4)
+    a = evolve.run(config, 2, tmp_path / "a", progress=False)
+    b = evolve.run(config.replace(reevaluate_elites=True), 2, tmp_path / "b", progress=False)
+    ta, tb = pd.read_csv(a / "generations.csv"), pd.read_csv(b / "generations.csv")
+    assert (ta["simulated"].iloc[1:] <= config.population - config.elitism).all()
+    cols = ["best", "mean", "median", "best_so_far"]
+    pd.testing.assert_frame_equal(ta[cols], tb[cols])
+
+
+class _Counting(backends.LocalBackend):
+    def __init__(self, fitness):
+        super().__init__(fitness)
+        self.seen = []
+
+    def evaluate(self, bodies):
+        self.seen.append(len(bodies))
+        return super().evaluate(bodies)
+
+
+def test_evaluate_population_runs_each_distinct_body_once():
+    rng = np.random.default_rng(0)
+    distinct = rng.integers(0, 5, size=(3, 1, 7, 7)).astype(np.uint8)
+    bodies = distinct[[0, 1, 0, 2, 1, 0]]
+    known = np.array([np.nan, 9.0, np.nan, np.nan, np.nan, np.nan])
+    backend = _Counting(backends.StandInFitness(2))
+    ev, n_eval, n_unique = evolve.evaluate_population(bodies, known, backend)
+    direct = backends.StandInFitness(2)(bodies)
+    assert backend.seen == [3] and n_eval == 3 and n_unique == 3
+    np.testing.assert_array_equal(ev.fitness[[0, 2, 3, 4, 5]], direct.fitness[[0, 2, 3, 4, 5]])
+    assert ev.fitness[1] == 9.0  # a known (elite) fitness is kept
+
+
+def test_a_folder_holding_another_run_is_refused(tmp_path):
+    out = evolve.run(_config(generations=1), 0, tmp_path / "run", progress=False)
+    with pytest.raises(evolve.RunFolderError, match="different config or seed"):
+        evolve.run(_config(generations=1), 1, out, progress=False)
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "notes.txt").write_text("x")
+    with pytest.raises(evolve.RunFolderError, match="not empty"):
+        evolve.run(_config(generations=1), 0, tmp_path / "other", progress=False)
+
+
+def test_paper_presets():
+    c2, c3 = EvolutionConfig.paper_2d(), EvolutionConfig.paper_3d("lstm")
+    assert (c2.population, c2.generations, c2.sigma, c2.truncation, c2.elitism) == (300, 500, 0.03, 60, 1)
+    assert (c3.population, c3.generations, c3.sigma, c3.truncation, c3.elitism) == (100, 300, 0.1, 20, 20)
+    assert c3.growth_config().num_inputs == 54 and c2.growth_config().num_inputs == 18
+    small = EvolutionConfig.paper(3, population=50)
+    assert (small.truncation, small.elitism) == (10, 10)
+    assert EvolutionConfig.from_dict(c3.to_dict()) == c3
+
+
+def test_stand_in_fitness_scores_empty_bodies_zero_and_charges_voxels_in_3d():
+    empty = np.zeros((1, 7, 7, 7), np.uint8)
+    soft = np.ones((1, 7, 7, 7), np.uint8)
+    ev = backends.StandInFitness(3)(np.concatenate([empty, soft]))
+    assert ev.fitness[0] == 0.0
+    assert ev.fitness[1] == pytest.approx(-backends.VOXEL_COST_3D * 343)
+
+
+def test_cli_evolve_then_grow(tmp_path, capsys):
+    out = tmp_path / "run"
+    rc = cli.main(["evolve", "--dim", "2", "--network", "lstm", "--seed", "4", "--generations", "3",
+                   "--population", "8", "--fitness", "stand-in", "--out", str(out), "--quiet"])
+    assert rc == 0
+    run = evolve.load_run(out)
+    assert run.config.population == 8 and run.config.network == "lstm"
+    robot = tmp_path / "robot.vxa"
+    assert cli.main(["grow", str(out), "--out", str(robot)]) == 0
+    np.testing.assert_array_equal(morphology.load(robot), run.best_of(int(run.best["best_generation"]))[1])
+    assert cli.main(["grow", str(out / "best_genome.npz"), "--out", str(tmp_path / "r.npy"),
+                     "--strip", str(tmp_path / "strip.png")]) == 0
+    assert (tmp_path / "strip.png").stat().st_size > 0
+    np.testing.assert_array_equal(np.load(tmp_path / "r.npy"), morphology.load(robot))
+    raw = tmp_path / "g.npy"
+    np.save(raw, run.best_genome)
+    assert cli.main(["grow", str(raw), "--dim", "2", "--network", "lstm", "--out", str(tmp_path / "r2.npy")]) == 0
+    np.testing.assert_array_equal(np.load(tmp_path / "r2.npy"), morphology.load(robot))
+    assert cli.main(["grow", str(out), "--generation", "1", "--out", str(tmp_path / "g1.npy")]) == 0
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["grow", "missing_dir", "--out", "x.vxa"], "no such genome"),
+    (["grow", "{raw}", "--out", "x.vxa"], "needs --dim and --network"),
+    (["grow", "{raw}", "--dim", "3", "--network", "ff", "--out", "x.vxa"], "weights"),
+    (["evolve", "--dim", "2", "--seed", "-1", "--out", "x"], "--seed"),
+    (["evolve", "--dim", "2", "--seed", "0", "--address", "a:1", "--out", "x"], "--backend ray"),
+])
+def test_cli_errors_are_one_line(argv, message, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    np.save(tmp_path / "raw.npy", np.zeros(10, np.float32))
+    argv = [a.replace("{raw}", str(tmp_path / "raw.npy")) for a in argv]
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+
+
+def test_missing_ray_says_how_to_install_it(monkeypatch):
+    import builtins
+
+    real_import = builtins.__import__
+
+    def no_ray(name, *a, **kw):
+        if name == "ray" or name.startswith("ray."):
+            raise ImportError("No module named 'ray'")
+        return real_import(name, *a, **kw)
+
+    monkeypatch.setattr(builtins, "__import__", no_ray)
+    with pytest.raises(backends.RayUnavailable, match=r"pip install 'softregen\[ray\]'"):
+        backends.make_backend("ray", backends.StandInFitness(2))
