@@ -1,0 +1,286 @@
+"""The differentiable 3D neural cellular automaton of the paper's section 4.2 (Fig. 5b).
+
+Each cell of a (Z, Y, X) grid carries a 16-channel state: 5 cell-type logits (empty, soft,
+bone, muscle, counter-phase muscle), one alive channel and 10 hidden channels. One update
+step, applied to every cell at once:
+
+1. perception: a learned 3x3x3 convolution from C to 3C channels without bias (depthwise,
+   one group per channel, in the authors' released models; or a full convolution);
+2. update network: 1x1x1 layers with ReLU (two of 32 in the released models, two of 64 in
+   the paper's text) and a final linear layer without bias back to C: the state increment;
+3. stochastic update: each cell adds its increment with probability ``fire_rate`` (0.5);
+4. alive masks: a cell lives if the 3x3x3 max of the alive channel exceeds 0.1 both before
+   and after the update; dead cells are all zero except the empty channel, which is 1.
+
+The state is kept channels-last, ``(B, Z, Y, X, C)``, matching ``m[z, y, x]`` morphologies.
+A 7x7x7 grid is tiny, so per-operation overhead, not arithmetic, sets the speed: the
+state is held channels-first as (C, cells), the 3x3x3 neighbourhoods of all cells are
+gathered with one index (the outside is a shared zero column), the depthwise perception is
+one batched matrix product over channels (the full one a single matrix product), and the
+pre-update alive max-pool reuses the gathered neighbourhood. ``conv_step`` is the same
+step written plainly with ``conv3d`` and ``max_pool3d``; the tests check the two agree.
+Parameters are stored in Conv3d layout, so a model is also a plain convolutional NCA.
+"""
+
+from __future__ import annotations
+
+import pickle
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from .materials import NUM_CELL_TYPES
+
+EMPTY = 0  # index of the empty-type logit
+SOFT = 1   # the seed cell's type
+
+
+@dataclass(frozen=True)
+class NCAConfig:
+    num_types: int = NUM_CELL_TYPES  # cell-type logits at the front of the state
+    num_hidden: int = 10             # hidden channels after the alive channel
+    perception: str = "depthwise"    # 3x3x3 perception conv: "depthwise" (released) or "full"
+    update_widths: tuple = (32, 32)  # widths of the 1x1x1 ReLU layers (paper text: 64, 64)
+    fire_rate: float = 0.5           # probability that a cell applies its update in a step
+    alive_threshold: float = 0.1     # alive if the 3x3x3 max of the alive channel exceeds this
+    init_std: float = 0.1            # weights ~ N(0, init_std); biases start at zero
+
+    def __post_init__(self):
+        if self.perception not in ("depthwise", "full"):
+            raise ValueError(f"perception must be 'depthwise' or 'full', got {self.perception!r}")
+        if len(self.update_widths) < 1 or any(int(w) < 1 for w in self.update_widths):
+            raise ValueError(f"update_widths must be one or more positive ints, got {self.update_widths}")
+        if not 0.0 < self.fire_rate <= 1.0:
+            raise ValueError(f"fire_rate must be in (0, 1], got {self.fire_rate}")
+        object.__setattr__(self, "update_widths", tuple(int(w) for w in self.update_widths))
+
+    @property
+    def channels(self) -> int:
+        return self.num_types + 1 + self.num_hidden
+
+    @property
+    def alive(self) -> int:
+        """Index of the alive channel."""
+        return self.num_types
+
+    @classmethod
+    def released(cls) -> "NCAConfig":
+        """The authors' released models: depthwise perception, update widths 32-32."""
+        return cls()
+
+    @classmethod
+    def paper_text(cls) -> "NCAConfig":
+        """The architecture the paper's text describes: full perception, widths 64-64."""
+        return cls(perception="full", update_widths=(64, 64))
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["update_widths"] = list(self.update_widths)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "NCAConfig":
+        return cls(**{**d, "update_widths": tuple(d["update_widths"])})
+
+
+def _offsets():
+    """The 27 neighbourhood offsets in Conv3d kernel order (dz, dy, dx), each in -1..1."""
+    r = (-1, 0, 1)
+    return [(dz, dy, dx) for dz in r for dy in r for dx in r]
+
+
+def neighbour_index(shape) -> torch.Tensor:
+    """(N, 27) flat indices of each cell's 3x3x3 neighbours; outside the grid -> N (a zero row)."""
+    Z, Y, X = shape
+    z, y, x = np.meshgrid(np.arange(Z), np.arange(Y), np.arange(X), indexing="ij")
+    z, y, x = z.ravel(), y.ravel(), x.ravel()
+    n = Z * Y * X
+    cols = []
+    for dz, dy, dx in _offsets():
+        zz, yy, xx = z + dz, y + dy, x + dx
+        inside = (zz >= 0) & (zz < Z) & (yy >= 0) & (yy < Y) & (xx >= 0) & (xx < X)
+        cols.append(np.where(inside, (zz * Y + yy) * X + xx, n))
+    return torch.from_numpy(np.stack(cols, 1).astype(np.int64))
+
+
+class NCA(torch.nn.Module):
+    """The regeneration NCA. Parameters are in Conv3d layout:
+
+    ``perception`` (3C, 1 or C, 3, 3, 3), then per update layer ``w{i}`` (out, in) and, for the
+    ReLU layers, ``b{i}``; the last layer has no bias.
+    """
+
+    def __init__(self, config: NCAConfig = NCAConfig(), *, seed: int | None = None):
+        super().__init__()
+        self.config = config
+        C = config.channels
+        gen = torch.Generator().manual_seed(0 if seed is None else int(seed))
+        std = config.init_std
+        groups_in = 1 if config.perception == "depthwise" else C
+        self.perception = torch.nn.Parameter(torch.randn(3 * C, groups_in, 3, 3, 3, generator=gen) * std)
+        widths = (3 * C, *config.update_widths, C)
+        self.weights = torch.nn.ParameterList(
+            torch.nn.Parameter(torch.randn(o, i, generator=gen) * std) for i, o in zip(widths[:-1], widths[1:])
+        )
+        self.biases = torch.nn.ParameterList(
+            torch.nn.Parameter(torch.zeros(o)) for o in widths[1:-1]
+        )
+        self._index_cache: dict = {}
+
+    # -- stepping ----------------------------------------------------------------------
+
+    def dead_state(self, dtype=torch.float32, device=None) -> torch.Tensor:
+        d = torch.zeros(self.config.channels, dtype=dtype, device=device)
+        d[EMPTY] = 1.0
+        return d
+
+    def forward(self, x: torch.Tensor, steps: int = 1, *, generator: torch.Generator | None = None,
+                fire_masks: torch.Tensor | None = None) -> torch.Tensor:
+        """Run ``steps`` updates on a (B, Z, Y, X, C) state and return the new state.
+
+        ``generator`` draws the stochastic-update masks; ``fire_masks`` (steps, B, Z, Y, X) of
+        bools replaces them (used by the tests to compare against ``conv_step``).
+        """
+        cfg = self.config
+        if x.ndim != 5 or x.shape[-1] != cfg.channels:
+            raise ValueError(f"NCA state must be (B, Z, Y, X, {cfg.channels}), got {tuple(x.shape)}")
+        B, Z, Y, X, C = x.shape
+        N = Z * Y * X
+        M = B * N
+        gidx = self._gather_index(B, (Z, Y, X), x.device)
+        if fire_masks is not None:
+            fires = fire_masks.reshape(steps, 1, M).to(x.dtype)
+        else:
+            fires = (torch.rand(steps, 1, M, generator=generator, device=x.device) < cfg.fire_rate).to(x.dtype)
+        depthwise = cfg.perception == "depthwise"
+        wp = self.perception.reshape(C, 3, 27) if depthwise else self.perception.reshape(3 * C, C * 27)
+        ws = list(self.weights)
+        bs = [b[:, None] for b in self.biases]
+        dead = self.dead_state(x.dtype, x.device)[:, None]
+        zero_col = x.new_zeros(C, 1)
+        thr, a = cfg.alive_threshold, cfg.alive
+        # Channels-first (C, M): the gathered neighbourhood (C, 27, M) is the bmm operand of the
+        # depthwise perception, and a reshape of it the matmul operand of the full one.
+        s = x.reshape(M, C).t()
+        for t in range(steps):
+            nb = torch.cat([s, zero_col], 1).index_select(1, gidx).view(C, 27, M)
+            pre = nb[a].amax(0) > thr
+            if depthwise:
+                p = torch.bmm(wp, nb).view(3 * C, M)
+            else:
+                p = wp @ nb.view(C * 27, M)
+            h = torch.relu(torch.addmm(bs[0], ws[0], p))
+            for w, b in zip(ws[1:-1], bs[1:]):
+                h = torch.relu(torch.addmm(b, w, h))
+            # Masking the last hidden layer equals masking the increment (the layer is linear, no bias).
+            s_new = torch.addmm(s, ws[-1], h * fires[t])
+            with torch.no_grad():
+                post = F.max_pool3d(s_new[a].view(B, 1, Z, Y, X), 3, stride=1, padding=1).view(M) > thr
+            s = torch.where(pre & post, s_new, dead)
+        return s.t().reshape(B, Z, Y, X, C)
+
+    def _gather_index(self, batch: int, shape, device) -> torch.Tensor:
+        """Flat (27 * B * N,) column indices into [state | zero column], offset-major."""
+        key = (batch, tuple(shape), str(device))
+        if key not in self._index_cache:
+            idx = neighbour_index(shape)                       # (N, 27), N marks outside
+            n = idx.shape[0]
+            g = idx[None] + (torch.arange(batch) * n)[:, None, None]
+            g = torch.where(idx[None] == n, batch * n, g)      # outside -> the zero column
+            self._index_cache[key] = g.permute(2, 0, 1).reshape(-1).to(device)
+        return self._index_cache[key]
+
+    def conv_step(self, x: torch.Tensor, fire: torch.Tensor) -> torch.Tensor:
+        """One update written plainly with conv3d / max_pool3d (reference for the tests)."""
+        cfg = self.config
+        C = cfg.channels
+        h = x.permute(0, 4, 1, 2, 3)                       # (B, C, Z, Y, X)
+
+        def alive(v):
+            return F.max_pool3d(v[:, cfg.alive:cfg.alive + 1], 3, stride=1, padding=1) > cfg.alive_threshold
+
+        pre = alive(h)
+        groups = C if cfg.perception == "depthwise" else 1
+        out = F.conv3d(h, self.perception, padding=1, groups=groups)
+        for i, w in enumerate(self.weights):
+            out = F.conv3d(out, w[:, :, None, None, None],
+                           self.biases[i] if i < len(self.biases) else None)
+            if i < len(self.weights) - 1:
+                out = torch.relu(out)
+        h = h + out * fire[:, None].to(h.dtype)
+        life = (pre & alive(h)).to(h.dtype)
+        h = h * life
+        h[:, EMPTY:EMPTY + 1] = h[:, EMPTY:EMPTY + 1] + (1.0 - life)
+        return h.permute(0, 2, 3, 4, 1)
+
+
+# --- states and morphologies -----------------------------------------------------------------
+
+def seed_state(shape, config: NCAConfig = NCAConfig(), *, generator: torch.Generator | None = None,
+               batch: int | None = None) -> torch.Tensor:
+    """The single-cell seed: at the grid centre a soft cell (soft logit 1, alive 1, hidden
+    uniform in [0, 1)); every other cell dead (empty channel 1, all else 0).
+
+    Returns (Z, Y, X, C), or (batch, Z, Y, X, C) with independent hidden draws.
+    """
+    Z, Y, X = (int(s) for s in shape)
+    if min(Z, Y, X) < 1:
+        raise ValueError(f"grid shape must be positive, got {shape}")
+    n = 1 if batch is None else int(batch)
+    s = torch.zeros(n, Z, Y, X, config.channels)
+    s[..., EMPTY] = 1.0
+    c = (slice(None), Z // 2, Y // 2, X // 2)
+    s[c + (EMPTY,)] = 0.0
+    s[c + (SOFT,)] = 1.0
+    s[c + (config.alive,)] = 1.0
+    s[c + (slice(config.alive + 1, None),)] = torch.rand(n, config.num_hidden, generator=generator)
+    return s[0] if batch is None else s
+
+
+def types(state: torch.Tensor, config: NCAConfig = NCAConfig()) -> np.ndarray:
+    """Morphology (cell-type ids, uint8) of a state: argmax of the type logits, per cell."""
+    with torch.no_grad():
+        return state[..., :config.num_types].argmax(-1).cpu().numpy().astype(np.uint8)
+
+
+def grow(model: NCA, shape, steps: int, *, seed: int = 0, record: bool = False, start=None):
+    """Grow from the seed (or ``start``, a (Z, Y, X, C) state) for ``steps`` steps, without gradient.
+
+    Returns the final state, or with ``record`` the list of morphologies after each step
+    (index 0 is the start) as well.
+    """
+    gen = torch.Generator().manual_seed(int(seed))
+    x = seed_state(shape, model.config, generator=gen) if start is None else start
+    x = x[None]
+    history = [types(x[0], model.config)]
+    with torch.no_grad():
+        for _ in range(steps):
+            x = model(x, 1, generator=gen)
+            if record:
+                history.append(types(x[0], model.config))
+    return (x[0], history) if record else x[0]
+
+
+def save_model(model: NCA, path, **extra) -> None:
+    """Save weights and config (plus any ``extra`` provenance) atomically."""
+    from .provenance import atomic_torch_save
+
+    atomic_torch_save({"config": model.config.to_dict(), "state_dict": model.state_dict(), **extra}, path)
+
+
+def load_model(path) -> tuple[NCA, dict]:
+    """Load a model saved by ``save_model`` (or a training checkpoint); returns (model, payload)."""
+    from pathlib import Path
+
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"no NCA model at {path}")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=False)
+        model = NCA(NCAConfig.from_dict(payload["config"]))
+        model.load_state_dict(payload["state_dict"])
+    except (KeyError, RuntimeError, TypeError, EOFError, ValueError, pickle.UnpicklingError) as e:
+        raise ValueError(f"{path} is not a softregen NCA model ({e})") from None
+    return model, payload

@@ -1,0 +1,393 @@
+"""Pool training with damage: the paper's Algorithm 1 (section 4.2).
+
+One NCA is trained by gradient descent to grow a target morphology from a single seed cell
+and to keep it, or regrow it, after damage::
+
+    pool <- 32 seeds
+    repeat (up to 20,000 steps, or until the loss falls below a threshold):
+        sample 5 pool members; sort them by loss, worst first
+        replace the worst by a fresh seed; damage the two best with a sphere of radius 3
+        run the NCA for T ~ U[48, 64] steps; loss = 0.5 CE(non-empty) + 0.5 CE(empty) + IoU
+        one Adam step (lr 2e-4, decayed by 0.9999 per step); write the outputs back to the pool
+
+The IoU term of the authors' code is ``1 - IoU`` of the non-empty cells taken from an argmax
+and carries no gradient (it only shifts the loss used to rank pool members); ``iou="soft"``
+uses a differentiable IoU of the predicted non-empty probability instead.
+
+A run lives in one folder: ``config.json`` (configuration, seed, target, code version),
+``loss.csv`` (one row per step), ``checkpoint.pt`` (written atomically every
+``checkpoint_every`` steps; a rerun of the same command resumes from it and reproduces the
+uninterrupted run exactly), ``model.pt`` and ``summary.json`` at the end.
+"""
+
+from __future__ import annotations
+
+import csv
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from . import damage, morphology, provenance
+from .nca import EMPTY, NCA, NCAConfig, save_model, seed_state
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    pool_size: int = 32              # pool of states (Algorithm 1)
+    batch_size: int = 5              # pool members per step
+    num_damaged: int = 2             # best members of a batch that get sphere damage
+    damage_radius: float = 3.0       # sphere damage radius, in cells
+    min_steps: int = 48              # NCA steps per training step ~ U[min_steps, max_steps]
+    max_steps: int = 64              #   (inclusive)
+    lr: float = 2e-4                 # Adam learning rate (authors' released setting)
+    lr_decay: float = 0.9999         # exponential lr decay per training step
+    steps: int = 20000               # maximum number of training steps
+    loss_threshold: float = 0.0      # stop once the mean loss of the last `threshold_window` steps is below this (0: never)
+    threshold_window: int = 100      # steps averaged for the stopping test
+    iou: str = "argmax"              # IoU term: "argmax" (reference, no gradient) or "soft" (differentiable)
+    checkpoint_every: int = 250      # training steps between checkpoints
+    threads: int = 1                 # torch threads (fixed so that a resumed run reproduces exactly)
+    nca: NCAConfig = field(default_factory=NCAConfig)  # the network
+
+    def __post_init__(self):
+        if self.iou not in ("argmax", "soft"):
+            raise ValueError(f"iou must be 'argmax' or 'soft', got {self.iou!r}")
+        if not 1 <= self.batch_size <= self.pool_size:
+            raise ValueError(f"batch_size must be in 1..pool_size={self.pool_size}, got {self.batch_size}")
+        if not 0 <= self.num_damaged < self.batch_size:
+            raise ValueError(f"num_damaged must be in 0..batch_size-1, got {self.num_damaged}")
+        if not 1 <= self.min_steps <= self.max_steps:
+            raise ValueError(f"need 1 <= min_steps <= max_steps, got {self.min_steps}, {self.max_steps}")
+        if self.steps < 0 or self.checkpoint_every < 1 or self.threshold_window < 1:
+            raise ValueError("steps must be >= 0, checkpoint_every and threshold_window >= 1")
+
+    @classmethod
+    def paper(cls, **kw) -> "TrainConfig":
+        """Algorithm 1 with the authors' released network (depthwise perception, 32-32)."""
+        return cls(**kw)
+
+    @classmethod
+    def tiny(cls, **kw) -> "TrainConfig":
+        """A toy run for tests and SCALE=tiny notebooks: few, short steps."""
+        base = dict(pool_size=8, batch_size=4, min_steps=6, max_steps=8, steps=20, lr=2e-3,
+                    checkpoint_every=5, nca=NCAConfig(update_widths=(16, 16)))
+        return cls(**{**base, **kw})
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["nca"] = self.nca.to_dict()
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "TrainConfig":
+        return cls(**{**d, "nca": NCAConfig.from_dict(d["nca"])})
+
+
+# --- loss ------------------------------------------------------------------------------------
+
+def per_sample_loss(state: torch.Tensor, target: torch.Tensor, *, num_types: int = 5,
+                    iou: str = "argmax") -> dict:
+    """Loss terms per batch member for a (B, Z, Y, X, C) state and a (Z, Y, X) long target.
+
+    Returns a dict of (B,) tensors: ``ce_filled`` (mean CE over the target's non-empty cells),
+    ``ce_empty`` (mean CE over its empty cells), ``iou`` (1 - IoU of the non-empty cells) and
+    ``loss`` = 0.5 ce_filled + 0.5 ce_empty + iou.
+    """
+    B = state.shape[0]
+    logits = state[..., :num_types].reshape(B, -1, num_types)
+    tgt = target.reshape(-1)
+    ce = F.cross_entropy(logits.transpose(1, 2), tgt.expand(B, -1), reduction="none")  # (B, N)
+    filled = (tgt != EMPTY).to(ce.dtype)
+    empty = 1.0 - filled
+    ce_filled = (ce * filled).sum(1) / filled.sum().clamp(min=1.0)
+    ce_empty = (ce * empty).sum(1) / empty.sum().clamp(min=1.0)
+    if iou == "soft":
+        p = 1.0 - torch.softmax(logits, -1)[..., EMPTY]
+        inter = (p * filled).sum(1)
+        union = (p + filled - p * filled).sum(1)
+    else:
+        with torch.no_grad():
+            pred = (logits.argmax(-1) != EMPTY).to(ce.dtype)
+            inter = (pred * filled).sum(1)
+            union = ((pred + filled) > 0).to(ce.dtype).sum(1)
+    iou_term = 1.0 - inter / union.clamp(min=1e-8)
+    return {"ce_filled": ce_filled, "ce_empty": ce_empty, "iou": iou_term,
+            "loss": 0.5 * ce_filled + 0.5 * ce_empty + iou_term}
+
+
+# --- the training run ------------------------------------------------------------------------
+
+LOG_FIELDS = ("step", "loss", "ce_filled", "ce_empty", "iou", "lr", "nca_steps", "wall_s")
+
+
+class Trainer:
+    """State of one training run: model, optimiser, schedule, pool and random streams."""
+
+    def __init__(self, target, config: TrainConfig = TrainConfig(), *, seed: int = 0):
+        self.target_np = morphology.validate(target, name="target")
+        if max(self.target_np.shape) > 9:
+            raise morphology.MorphologyError(f"target shape {self.target_np.shape} is larger than 9x9x9")
+        if not self.target_np.any():
+            raise morphology.MorphologyError("target morphology is empty")
+        self.config = config
+        self.seed = int(seed)
+        self.shape = self.target_np.shape
+        self.target = torch.from_numpy(self.target_np.astype(np.int64))
+        self.model = NCA(config.nca, seed=self.seed)
+        self.opt = torch.optim.Adam(self.model.parameters(), lr=config.lr)
+        self.sched = torch.optim.lr_scheduler.ExponentialLR(self.opt, gamma=config.lr_decay)
+        self.rng = np.random.default_rng(self.seed)
+        self.gen = torch.Generator().manual_seed(self.seed + 1)
+        self.pool = seed_state(self.shape, config.nca, generator=self.gen, batch=config.pool_size)
+        self.step = 0
+        self.wall_s = 0.0
+        self.recent: list[float] = []
+
+    # -- checkpoints --
+
+    def state_dict(self) -> dict:
+        return {"config": self.config.to_dict(), "seed": self.seed, "target": self.target_np,
+                "model": self.model.state_dict(), "opt": self.opt.state_dict(),
+                "sched": self.sched.state_dict(), "pool": self.pool,
+                "rng": self.rng.bit_generator.state, "gen": self.gen.get_state(),
+                "step": self.step, "wall_s": self.wall_s, "recent": list(self.recent)}
+
+    def load_state_dict(self, d: dict) -> None:
+        # The step budget and the stopping rule may change between runs; nothing else may.
+        budget = ("steps", "loss_threshold", "threshold_window")
+        same = {k: v for k, v in d["config"].items() if k not in budget} == \
+            {k: v for k, v in self.config.to_dict().items() if k not in budget}
+        if not same or d["seed"] != self.seed or not np.array_equal(d["target"], self.target_np):
+            raise ValueError("checkpoint belongs to a different run (config, seed or target differ); "
+                             "use a new --out folder")
+        self.model.load_state_dict(d["model"])
+        self.opt.load_state_dict(d["opt"])
+        self.sched.load_state_dict(d["sched"])
+        self.pool = d["pool"]
+        self.rng.bit_generator.state = d["rng"]
+        self.gen.set_state(d["gen"])
+        self.step, self.wall_s, self.recent = d["step"], d["wall_s"], list(d["recent"])
+
+    def save_checkpoint(self, path: Path) -> None:
+        provenance.atomic_torch_save(self.state_dict(), path)
+
+    # -- one step of Algorithm 1 --
+
+    def train_step(self) -> dict:
+        cfg = self.config
+        idx = self.rng.choice(cfg.pool_size, size=cfg.batch_size, replace=False)
+        batch = self.pool[torch.from_numpy(idx)]
+        with torch.no_grad():
+            rank = per_sample_loss(batch, self.target, num_types=cfg.nca.num_types, iou=cfg.iou)["loss"]
+        order = torch.argsort(rank, descending=True, stable=True)
+        batch, idx = batch[order], idx[order.numpy()]
+        batch[0] = seed_state(self.shape, cfg.nca, generator=self.gen)
+        for i in range(cfg.batch_size - cfg.num_damaged, cfg.batch_size):
+            mask = damage.sphere_mask(self.shape, damage.random_centre(self.shape, self.rng), cfg.damage_radius)
+            batch[i] = damage.apply(batch[i], mask)
+        nca_steps = int(self.rng.integers(cfg.min_steps, cfg.max_steps + 1))
+        out = self.model(batch, nca_steps, generator=self.gen)
+        terms = per_sample_loss(out, self.target, num_types=cfg.nca.num_types, iou=cfg.iou)
+        loss = terms["loss"].mean()
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        lr = self.opt.param_groups[0]["lr"]
+        self.opt.step()
+        self.sched.step()
+        self.pool[torch.from_numpy(idx)] = out.detach()
+        self.step += 1
+        row = {"step": self.step, "loss": loss.item(), "lr": lr, "nca_steps": nca_steps}
+        for k in ("ce_filled", "ce_empty", "iou"):
+            row[k] = terms[k].mean().item()
+        self.recent = (self.recent + [row["loss"]])[-cfg.threshold_window:]
+        return row
+
+    def converged(self) -> bool:
+        cfg = self.config
+        return (cfg.loss_threshold > 0 and len(self.recent) >= cfg.threshold_window
+                and float(np.mean(self.recent)) < cfg.loss_threshold)
+
+
+def _truncate_log(path: Path, step: int) -> None:
+    """Keep the header and the rows up to ``step`` (rows after a checkpoint are redone on resume)."""
+    if not path.exists():
+        return
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, LOG_FIELDS)
+        w.writeheader()
+        w.writerows(r for r in rows if int(r["step"]) <= step)
+
+
+def train(target, out_dir, config: TrainConfig = TrainConfig(), *, seed: int = 0, target_name: str = "",
+          progress: bool = False) -> dict:
+    """Run (or resume) Algorithm 1 in ``out_dir``; returns the summary also written to summary.json."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(config.threads)
+    trainer = Trainer(target, config, seed=seed)
+    ckpt, log_path = out / "checkpoint.pt", out / "loss.csv"
+    if ckpt.exists():
+        trainer.load_state_dict(torch.load(ckpt, map_location="cpu", weights_only=False))
+        _truncate_log(log_path, trainer.step)
+    else:
+        if log_path.exists():
+            log_path.unlink()
+        provenance.atomic_write_json(out / "config.json", provenance.record(
+            config.to_dict(), trainer.seed, target_name=target_name, target_shape_zyx=list(trainer.shape),
+            target_layers=morphology.to_layers(trainer.target_np)))
+    new_log = not log_path.exists()
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=config.steps, initial=trainer.step, unit="step")
+    stop = "steps"
+    with open(log_path, "a", newline="") as f:
+        writer = csv.DictWriter(f, LOG_FIELDS)
+        if new_log:
+            writer.writeheader()
+        while trainer.step < config.steps:
+            if trainer.converged():
+                stop = "loss_threshold"
+                break
+            t0 = time.perf_counter()
+            row = trainer.train_step()
+            trainer.wall_s += time.perf_counter() - t0
+            row["wall_s"] = round(trainer.wall_s, 3)
+            writer.writerow(row)
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(loss=f"{row['loss']:.4f}")
+            if trainer.step % 10 == 0:
+                f.flush()
+            if trainer.step % config.checkpoint_every == 0:
+                f.flush()
+                trainer.save_checkpoint(ckpt)
+        if trainer.step >= config.steps and trainer.converged():
+            stop = "loss_threshold"
+    if bar is not None:
+        bar.close()
+    trainer.save_checkpoint(ckpt)
+    save_model(trainer.model, out / "model.pt", target=trainer.target_np, seed=trainer.seed,
+               steps=trainer.step, target_name=target_name)
+    summary = {"target_name": target_name, "seed": trainer.seed, "steps": trainer.step, "stop": stop,
+               "final_loss": trainer.recent[-1] if trainer.recent else None,
+               "mean_loss_last_window": float(np.mean(trainer.recent)) if trainer.recent else None,
+               "train_wall_s": round(trainer.wall_s, 1),
+               "it_per_s": round(trainer.step / trainer.wall_s, 3) if trainer.wall_s else None,
+               "code_version": provenance.code_version(), "finished_utc": _utc()}
+    provenance.atomic_write_json(out / "summary.json", summary)
+    return summary
+
+
+def _utc() -> str:
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+
+
+# --- evaluation (paper section 4.2: growth, six cuts, stability) ------------------------------
+
+def _similarities(state: torch.Tensor, target_np: np.ndarray, num_types: int) -> np.ndarray:
+    """(B,) fraction of cells whose argmax type equals the target, for a (B, Z, Y, X, C) state."""
+    with torch.no_grad():
+        t = torch.from_numpy(target_np.astype(np.int64))
+        return (state[..., :num_types].argmax(-1) == t).flatten(1).double().mean(1).numpy()
+
+
+def run_trials(model: NCA, start: torch.Tensor, steps: int, target_np: np.ndarray, *, seed: int = 0,
+               record_every: int = 0):
+    """Run a (B, Z, Y, X, C) start state for ``steps`` steps without gradient.
+
+    Returns (final state, similarity curve): the curve is a list of (step, (B,) similarities)
+    every ``record_every`` steps (and at 0 and ``steps``), empty when ``record_every`` is 0.
+    """
+    gen = torch.Generator().manual_seed(int(seed))
+    nt = model.config.num_types
+    x = start
+    curve = [(0, _similarities(x, target_np, nt))] if record_every else []
+    with torch.no_grad():
+        done = 0
+        while done < steps:
+            k = min(record_every or steps, steps - done)
+            x = model(x, k, generator=gen)
+            done += k
+            if record_every:
+                curve.append((done, _similarities(x, target_np, nt)))
+    return x, curve
+
+
+def evaluate(model: NCA, target, *, trials: int = 8, grow_steps: int = 60, regrow_steps: int = 200,
+             stability_steps: int = 1000, damage_kinds=damage.CUTS, seed: int = 0,
+             record_every: int = 1) -> dict:
+    """Growth, regrowth after each damage and stability, each over ``trials`` stochastic runs.
+
+    Growth starts from the seed (the seeds' hidden channels are drawn with ``seed``). Each damage
+    is applied to the grown bodies after ``grow_steps`` and followed by ``regrow_steps`` steps.
+    Returns plain data (lists) ready for JSON: per-step similarity curves, final similarities
+    per trial, and the first growth step at which each trial matched the target exactly.
+    """
+    target_np = morphology.validate(target, name="target")
+    shape = target_np.shape
+    gen = torch.Generator().manual_seed(int(seed))
+    start = seed_state(shape, model.config, generator=gen, batch=trials)
+    grown, curve = run_trials(model, start, grow_steps, target_np, seed=seed + 1, record_every=record_every)
+    sims = np.stack([c[1] for c in curve]) if curve else None
+    first_exact = []
+    for i in range(trials):
+        hit = np.flatnonzero(sims[:, i] >= 1.0) if sims is not None else []
+        first_exact.append(int(curve[hit[0]][0]) if len(hit) else None)
+    result = {
+        "shape_zyx": list(shape), "trials": trials, "seed": seed,
+        "grow_steps": grow_steps, "regrow_steps": regrow_steps, "stability_steps": stability_steps,
+        "growth": {"steps": [c[0] for c in curve], "similarity": [c[1].tolist() for c in curve],
+                   "final": _similarities(grown, target_np, model.config.num_types).tolist(),
+                   "first_exact_step": first_exact},
+        "grown_example": nca_types_list(grown[0], model.config),
+        "damage": {},
+    }
+    for j, kind in enumerate(damage_kinds):
+        rng = np.random.default_rng(seed + 100 + j)
+        mask = damage.mask_for(kind, shape, rng=rng)
+        damaged = damage.apply(grown, mask)
+        out, dcurve = run_trials(model, damaged, regrow_steps, target_np, seed=seed + 200 + j,
+                                 record_every=record_every)
+        result["damage"][kind] = {
+            "after_damage": _similarities(damaged, target_np, model.config.num_types).tolist(),
+            "final": _similarities(out, target_np, model.config.num_types).tolist(),
+            "steps": [c[0] for c in dcurve], "similarity": [c[1].tolist() for c in dcurve],
+            "damaged_example": nca_types_list(damaged[0], model.config),
+            "regrown_example": nca_types_list(out[0], model.config),
+        }
+    if stability_steps:
+        long_run, _ = run_trials(model, grown, stability_steps - grow_steps, target_np, seed=seed + 2)
+        result["stability"] = {"steps": stability_steps,
+                               "final": _similarities(long_run, target_np, model.config.num_types).tolist()}
+    return result
+
+
+def nca_types_list(state: torch.Tensor, config: NCAConfig) -> list:
+    """Argmax type ids of one (Z, Y, X, C) state as nested lists (for JSON)."""
+    from .nca import types
+
+    return types(state, config).tolist()
+
+
+def regrow_once(model: NCA, target, kind: str, *, grow_steps: int = 60, regrow_steps: int = 200,
+                seed: int = 0, radius: float = 3.0) -> dict:
+    """Grow from the seed, apply one damage, regrow: the bodies and their similarities to the target."""
+    from .metrics import similarity
+    from .nca import grow, types
+
+    target_np = morphology.validate(target, name="target")
+    shape = target_np.shape
+    grown = grow(model, shape, grow_steps, seed=seed)
+    mask = damage.mask_for(kind, shape, rng=np.random.default_rng(seed), radius=radius)
+    damaged = damage.apply(grown, mask)
+    regrown = grow(model, shape, regrow_steps, seed=seed + 1, start=damaged)
+    g, d, r = (types(s, model.config) for s in (grown, damaged, regrown))
+    return {"grown": g, "damaged": d, "regrown": r, "similarity_grown": similarity(g, target_np),
+            "similarity_damaged": similarity(d, target_np), "similarity": similarity(r, target_np)}

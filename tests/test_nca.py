@@ -1,0 +1,148 @@
+"""The regeneration NCA: the fast step equals a plain conv3d step, alive masks, seeds."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from softregen.nca import NCA, NCAConfig, grow, load_model, neighbour_index, save_model, seed_state, types
+
+CONFIGS = [NCAConfig.released(), NCAConfig.paper_text(), NCAConfig(update_widths=(8,))]
+
+
+def random_state(shape, config, batch=2, seed=0, alive_frac=0.6):
+    g = torch.Generator().manual_seed(seed)
+    x = torch.randn(batch, *shape, config.channels, generator=g)
+    alive = torch.rand(batch, *shape, generator=g) < alive_frac
+    x[..., config.alive] = torch.where(alive, torch.rand(batch, *shape, generator=g) + 0.2, torch.zeros(()))
+    return x
+
+
+@pytest.mark.parametrize("config", CONFIGS, ids=["released", "paper_text", "one_layer"])
+@pytest.mark.parametrize("shape", [(7, 7, 7), (3, 4, 5), (1, 6, 6)])
+def test_fast_step_matches_conv3d_step(config, shape):
+    model = NCA(config, seed=3)
+    x = random_state(shape, config)
+    fire = torch.rand(1, 2, *shape, generator=torch.Generator().manual_seed(1)) < 0.5
+    fast = model(x, 1, fire_masks=fire)
+    ref = model.conv_step(x, fire[0])
+    torch.testing.assert_close(fast, ref, rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("config", CONFIGS[:2], ids=["released", "paper_text"])
+def test_fast_gradients_match_conv3d_gradients(config):
+    shape = (4, 4, 4)
+    model = NCA(config, seed=5)
+    x = random_state(shape, config, seed=2)
+    fire = torch.rand(3, 2, *shape, generator=torch.Generator().manual_seed(4)) < 0.5
+
+    def grads(run):
+        model.zero_grad()
+        run()[..., :5].square().sum().backward()
+        return [p.grad.clone() for p in model.parameters()]
+
+    def reference():
+        h = x
+        for t in range(3):
+            h = model.conv_step(h, fire[t])
+        return h
+
+    for a, b in zip(grads(lambda: model(x, 3, fire_masks=fire)), grads(reference)):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
+
+
+def test_dead_cells_are_empty_and_zero():
+    config = NCAConfig()
+    model = NCA(config, seed=0)
+    x = random_state((5, 5, 5), config, alive_frac=0.2)
+    out = model(x, 1, generator=torch.Generator().manual_seed(0))
+    # A cell with no live neighbourhood before the update dies: empty channel 1, all else 0.
+    pool = torch.nn.functional.max_pool3d(x[:, None, ..., config.alive], 3, 1, 1)[:, 0] > config.alive_threshold
+    dead = ~pool
+    assert dead.any()
+    expected = torch.zeros(config.channels)
+    expected[0] = 1.0
+    assert torch.equal(out[dead], expected.expand(int(dead.sum()), -1))
+    # Live cells keep a live neighbourhood after the step.
+    post = torch.nn.functional.max_pool3d(out[:, None, ..., config.alive], 3, 1, 1)[:, 0] > config.alive_threshold
+    live = out[..., config.alive] > config.alive_threshold
+    assert (post[live]).all()
+
+
+def test_fire_rate_one_updates_every_live_cell_deterministically():
+    config = NCAConfig(fire_rate=1.0)
+    model = NCA(config, seed=1)
+    x = random_state((4, 4, 4), config)
+    a = model(x, 2, generator=torch.Generator().manual_seed(0))
+    b = model(x, 2, generator=torch.Generator().manual_seed(99))
+    assert torch.equal(a, b)
+
+
+def test_same_generator_seed_same_run_and_different_seed_differs():
+    model = NCA(seed=0)
+    x = random_state((5, 5, 5), model.config)
+    run = lambda s: model(x, 5, generator=torch.Generator().manual_seed(s))  # noqa: E731
+    assert torch.equal(run(7), run(7))
+    assert not torch.equal(run(7), run(8))
+
+
+def test_seed_state_has_one_soft_live_cell_at_the_centre():
+    cfg = NCAConfig()
+    s = seed_state((7, 6, 5), cfg, generator=torch.Generator().manual_seed(0))
+    assert s.shape == (7, 6, 5, cfg.channels)
+    live = torch.nonzero(s[..., cfg.alive])
+    assert live.tolist() == [[3, 3, 2]]
+    c = s[3, 3, 2]
+    assert c[1] == 1 and c[0] == 0 and c[cfg.alive] == 1
+    hidden = c[cfg.alive + 1:]
+    assert ((hidden >= 0) & (hidden < 1)).all() and hidden.std() > 0
+    m = types(s, cfg)
+    assert m.sum() == 1 and m[3, 3, 2] == 1
+    b = seed_state((3, 3, 3), cfg, batch=4, generator=torch.Generator().manual_seed(0))
+    assert b.shape[0] == 4 and not torch.equal(b[0], b[1])
+
+
+def test_neighbour_index_points_outside_to_the_padding_row():
+    idx = neighbour_index((3, 3, 3))
+    assert idx.shape == (27, 27)
+    assert (idx[13] != 27).all()               # the centre cell has all 27 neighbours
+    assert (idx[0] == 27).sum() == 27 - 8      # a corner has 8
+    assert (idx[:, 13] == torch.arange(27)).all()  # offset (0, 0, 0) is the cell itself
+
+
+def test_weights_are_normal_with_paper_std_and_zero_biases():
+    model = NCA(NCAConfig(update_widths=(64, 64)), seed=0)
+    w = torch.cat([p.flatten() for n, p in model.named_parameters() if "bias" not in n])
+    assert abs(float(w.std()) - 0.1) < 0.01 and abs(float(w.mean())) < 0.01
+    assert all((b == 0).all() for b in model.biases)
+    assert len(model.biases) == 2 and len(model.weights) == 3  # last layer has no bias
+
+
+def test_bad_config_and_state_are_rejected():
+    with pytest.raises(ValueError, match="perception"):
+        NCAConfig(perception="sparse")
+    with pytest.raises(ValueError, match="fire_rate"):
+        NCAConfig(fire_rate=0.0)
+    with pytest.raises(ValueError, match="state"):
+        NCA()(torch.zeros(1, 3, 3, 3, 5))
+
+
+def test_save_load_round_trip(tmp_path):
+    model = NCA(NCAConfig.paper_text(), seed=4)
+    save_model(model, tmp_path / "m.pt", target=np.ones((2, 2, 2), np.uint8))
+    back, payload = load_model(tmp_path / "m.pt")
+    assert back.config == model.config
+    assert all(torch.equal(a, b) for a, b in zip(model.parameters(), back.parameters()))
+    assert payload["target"].shape == (2, 2, 2)
+    (tmp_path / "bad.pt").write_bytes(b"not a model")
+    with pytest.raises(ValueError, match="not a softregen NCA"):
+        load_model(tmp_path / "bad.pt")
+    with pytest.raises(FileNotFoundError):
+        load_model(tmp_path / "missing.pt")
+
+
+def test_grow_records_history():
+    model = NCA(seed=0)
+    final, hist = grow(model, (5, 5, 5), 3, seed=0, record=True)
+    assert len(hist) == 4 and hist[0].sum() == 1 and final.shape == (5, 5, 5, 16)

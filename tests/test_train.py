@@ -1,0 +1,130 @@
+"""Pool training (Algorithm 1): loss terms, determinism, checkpoint resume, the CLI."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from softregen import cli, damage, train
+from softregen.nca import NCA, load_model
+
+
+@pytest.fixture
+def body():
+    m = np.zeros((5, 5, 5), np.uint8)
+    m[1:4, 2, 2] = [1, 3, 4]
+    m[2, 1:4, 2] = [2, 3, 2]
+    return m
+
+
+def one_hot_state(m, scale=20.0):
+    x = torch.zeros(1, *m.shape, 16)
+    x[..., :5] = torch.nn.functional.one_hot(torch.from_numpy(m.astype(np.int64)), 5).float() * scale
+    return x
+
+
+def test_loss_terms_vanish_for_a_perfect_state_and_iou_counts_misses(body):
+    t = torch.from_numpy(body.astype(np.int64))
+    for iou in ("argmax", "soft"):
+        terms = train.per_sample_loss(one_hot_state(body), t, iou=iou)
+        assert float(terms["loss"]) < 1e-6
+    wrong = body.copy()
+    wrong[2, 2, 2] = 0          # one of 5 filled cells missing
+    wrong[0, 0, 0] = 1          # one extra
+    terms = train.per_sample_loss(one_hot_state(wrong), t)
+    assert float(terms["iou"]) == pytest.approx(1 - 4 / 6)
+    dead = train.per_sample_loss(one_hot_state(np.zeros_like(body), scale=1.0), t)
+    assert float(dead["iou"]) == 1.0
+    assert float(dead["ce_filled"]) == pytest.approx(np.log(np.e + 4), rel=1e-5)  # logit 1 on empty
+
+
+def test_only_soft_iou_carries_gradient(body):
+    t = torch.from_numpy(body.astype(np.int64))
+    x = torch.randn(1, *body.shape, 16, requires_grad=True)
+    g = torch.autograd.grad(train.per_sample_loss(x, t, iou="soft")["iou"].sum(), x)[0]
+    assert g.abs().sum() > 0
+    assert not train.per_sample_loss(x, t, iou="argmax")["iou"].requires_grad
+
+
+def test_pool_step_follows_algorithm_1(body):
+    cfg = train.TrainConfig.tiny(steps=1)
+    tr = train.Trainer(body, cfg, seed=0)
+    before = tr.pool.clone()
+    row = tr.train_step()
+    changed = [i for i in range(cfg.pool_size) if not torch.equal(before[i], tr.pool[i])]
+    assert len(changed) == cfg.batch_size
+    assert cfg.min_steps <= row["nca_steps"] <= cfg.max_steps
+    assert tr.sched.get_last_lr()[0] == pytest.approx(cfg.lr * cfg.lr_decay)
+
+
+def test_training_is_seeded_and_resume_reproduces_the_run(body, tmp_path):
+    cfg = train.TrainConfig.tiny(steps=12, checkpoint_every=4)
+    train.train(body, tmp_path / "full", cfg, seed=3)
+    # An interrupted run: stop after 8 steps (as if killed after the checkpoint at step 8) ...
+    train.train(body, tmp_path / "part", train.TrainConfig.tiny(steps=8, checkpoint_every=4), seed=3)
+    s = train.train(body, tmp_path / "part", cfg, seed=3)   # ... then resume to 12
+    assert s["steps"] == 12
+    a, _ = load_model(tmp_path / "full" / "model.pt")
+    b, _ = load_model(tmp_path / "part" / "model.pt")
+    assert all(torch.equal(p, q) for p, q in zip(a.parameters(), b.parameters()))
+    la = pd.read_csv(tmp_path / "full" / "loss.csv")
+    lb = pd.read_csv(tmp_path / "part" / "loss.csv")
+    assert la["step"].tolist() == list(range(1, 13))
+    assert np.array_equal(la["loss"].to_numpy(), lb["loss"].to_numpy())
+    other = train.train(body, tmp_path / "other", cfg, seed=4)
+    assert other["final_loss"] != s["final_loss"]
+    rec = json.loads((tmp_path / "full" / "config.json").read_text())
+    assert rec["seed"] == 3 and "code_version" in rec and rec["config"]["steps"] == 12
+
+
+def test_resume_rejects_a_different_run(body, tmp_path):
+    train.train(body, tmp_path / "r", train.TrainConfig.tiny(steps=4), seed=0)
+    with pytest.raises(ValueError, match="different run"):
+        train.train(body, tmp_path / "r", train.TrainConfig.tiny(steps=8, lr=1e-2), seed=0)
+
+
+def test_loss_threshold_stops_early(body, tmp_path):
+    cfg = train.TrainConfig.tiny(steps=50, loss_threshold=100.0, threshold_window=3)
+    s = train.train(body, tmp_path / "t", cfg, seed=0)
+    assert s["steps"] == 3 and s["stop"] == "loss_threshold"
+
+
+def test_bad_targets_and_configs_are_rejected(body):
+    from softregen.morphology import MorphologyError
+
+    with pytest.raises(MorphologyError, match="larger than 9x9x9"):
+        train.Trainer(np.ones((10, 3, 3), np.uint8))
+    with pytest.raises(MorphologyError, match="empty"):
+        train.Trainer(np.zeros((3, 3, 3), np.uint8))
+    with pytest.raises(ValueError, match="iou"):
+        train.TrainConfig(iou="dice")
+    with pytest.raises(ValueError, match="num_damaged"):
+        train.TrainConfig(batch_size=2, num_damaged=2)
+
+
+def test_evaluate_reports_growth_cuts_and_stability(body):
+    model = NCA(seed=0)
+    r = train.evaluate(model, body, trials=2, grow_steps=4, regrow_steps=3, stability_steps=6)
+    assert set(r["damage"]) == set(damage.CUTS)
+    assert len(r["growth"]["similarity"]) == 5 and len(r["growth"]["final"]) == 2
+    for v in r["damage"].values():
+        assert len(v["final"]) == 2 and all(0 <= s <= 1 for s in v["final"])
+    assert len(r["stability"]["final"]) == 2
+
+
+def test_cli_train_regen_and_regrow(body, tmp_path, capsys):
+    np.save(tmp_path / "body.npy", body)
+    out = tmp_path / "run"
+    assert cli.main(["train-regen", str(tmp_path / "body.npy"), "--out", str(out), "--tiny", "--steps", "3"]) == 0
+    assert json.loads(capsys.readouterr().out)["steps"] == 3
+    assert cli.main(["regrow", str(out / "model.pt"), "--damage", "left", "--steps", "5", "--json"]) == 0
+    row = json.loads(capsys.readouterr().out)
+    assert 0 <= row["similarity"] <= 1 and row["damage"] == "left"
+    assert cli.main(["regrow", str(tmp_path / "nope.pt"), "--damage", "top"]) == 2
+    np.save(tmp_path / "big.npy", np.ones((10, 10, 10), np.uint8))
+    assert cli.main(["train-regen", str(tmp_path / "big.npy"), "--out", str(tmp_path / "b"), "--tiny"]) == 2
+    assert "9x9x9" in capsys.readouterr().err
