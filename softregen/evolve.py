@@ -23,6 +23,11 @@ Presets: ``paper_2d`` (population 300, 500 generations, sigma 0.03) and ``paper_
 text says 0.03). DESIGN.md leaves two numbers open; we take them from the authors' code:
 2D elitism 1 (their 2D GA) and 3D elitism 20 = the whole top 20 % (their 3D GA). The 2D
 truncation is not given anywhere for population 300; we use the top 20 % (60), as in 3D.
+
+Simulation shortcut: by default the simulator ends a body's settling phase as soon as the
+body is at rest (``SimConfig.settle_early``), which skips most of the 2D runs' 1 s settle
+(the sheets lie on the floor from the start) and changes fitness only at the level of the
+residual settling motion; ``settle_early=False`` simulates the full settle as Voxelyze did.
 """
 
 from __future__ import annotations
@@ -57,6 +62,7 @@ class EvolutionConfig:
     fitness: str = "simulator"  # "simulator" (softregen.sim) or "stand-in" (tests, toys)
     sim_time: float | None = None  # simulator only: override the simulated time (toy runs)
     settle_time: float | None = None  # simulator only: override the settle time (toy runs)
+    settle_early: bool = True  # simulator only: end settling once the body rests (sim shortcut)
     reevaluate_elites: bool = False  # re-simulate elites (the simulator is deterministic)
 
     def __post_init__(self):
@@ -127,6 +133,7 @@ class EvolutionConfig:
             return make_fitness("stand-in", self.dim)
         overrides = {k: v for k, v in (("sim_time", self.sim_time), ("settle_time", self.settle_time))
                      if v is not None}
+        overrides["settle_early"] = self.settle_early
         return make_fitness("simulator", self.dim, sim_overrides=overrides)
 
 
