@@ -214,9 +214,100 @@ def _cmd_grow(args):
     return 0
 
 
+# --- train-regen / regrow (differentiable regeneration, paper section 4.2) -------------------
+
+def _add_train_regen(sub):
+    p = sub.add_parser("train-regen", help="train a regeneration NCA on a target body (Algorithm 1)")
+    p.add_argument("target", metavar="TARGET", help=".vxa/.npy morphology (up to 9x9x9) or FILE.json#ROBOT_ID")
+    p.add_argument("--out", required=True, metavar="DIR", help="run folder (resumes if it holds a checkpoint)")
+    p.add_argument("--steps", type=int, default=20000, help="maximum training steps (default 20000)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--loss-threshold", type=float, default=0.0,
+                   help="stop once the mean loss of the last --window steps is below this (default: never)")
+    p.add_argument("--window", type=int, default=100, help="steps averaged for --loss-threshold")
+    p.add_argument("--lr", type=float, default=2e-4, help="Adam learning rate (default 2e-4)")
+    p.add_argument("--iou", choices=("argmax", "soft"), default="argmax", help="IoU loss term")
+    p.add_argument("--arch", choices=("released", "paper-text"), default="released",
+                   help="released: depthwise perception, 32-32; paper-text: full perception, 64-64")
+    p.add_argument("--largest-component", action="store_true", help="train on the target's largest piece")
+    p.add_argument("--threads", type=int, default=1, help="torch threads")
+    p.add_argument("--tiny", action="store_true", help="toy settings (tests, SCALE=tiny notebooks)")
+    p.add_argument("--progress", action="store_true", help="show a progress bar")
+    p.set_defaults(func=_cmd_train_regen)
+
+
+def _cmd_train_regen(args):
+    from . import morphology, train
+    from .nca import NCAConfig
+
+    m = morphology.load(args.target)
+    if args.largest_component:
+        m = morphology.largest_component(m)
+    nca_cfg = NCAConfig.paper_text() if args.arch == "paper-text" else NCAConfig.released()
+    kw = dict(steps=args.steps, loss_threshold=args.loss_threshold, threshold_window=args.window,
+              iou=args.iou, threads=args.threads)
+    try:
+        if args.tiny:
+            cfg = train.TrainConfig.tiny(**kw)
+        else:
+            cfg = train.TrainConfig.paper(lr=args.lr, nca=nca_cfg, **kw)
+        summary = train.train(m, args.out, cfg, seed=args.seed, target_name=str(args.target),
+                              progress=args.progress)
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    print(json.dumps(summary))
+    return 0
+
+
+def _add_regrow(sub):
+    p = sub.add_parser("regrow", help="grow a trained NCA, damage the body and regrow it; print similarity")
+    p.add_argument("model", metavar="MODEL", help="model.pt written by train-regen")
+    p.add_argument("--damage", required=True, choices=("left", "right", "top", "bottom", "front", "back", "sphere"))
+    p.add_argument("--steps", type=int, default=200, help="regrowth steps after the damage (default 200)")
+    p.add_argument("--grow-steps", type=int, default=60, help="growth steps from the seed (default 60)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--locomotion", action="store_true",
+                   help="also simulate original, damaged and regrown bodies (softregen.sim)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=_cmd_regrow)
+
+
+def _cmd_regrow(args):
+    from . import metrics, train
+    from .nca import load_model
+
+    try:
+        model, payload = load_model(args.model)
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    if "target" not in payload:
+        raise UserError(f"{args.model} holds no target morphology (not written by train-regen?)")
+    if args.steps < 0 or args.grow_steps < 0:
+        raise UserError("--steps and --grow-steps must be >= 0")
+    res = train.regrow_once(model, payload["target"], args.damage, grow_steps=args.grow_steps,
+                            regrow_steps=args.steps, seed=args.seed)
+    row = {"model": args.model, "damage": args.damage, "grow_steps": args.grow_steps,
+           "regrow_steps": args.steps, "seed": args.seed, "similarity_grown": res["similarity_grown"],
+           "similarity_damaged": res["similarity_damaged"], "similarity": res["similarity"]}
+    if args.locomotion:
+        if not metrics.sim_available():
+            raise UserError("--locomotion needs the simulator (softregen.sim), which is not available")
+        row["locomotion"] = metrics.locomotion_recovery(payload["target"], res["damaged"], res["regrown"])
+    if args.json:
+        print(json.dumps(row))
+    else:
+        print(f"{args.damage}: similarity grown {row['similarity_grown']:.4f}, damaged "
+              f"{row['similarity_damaged']:.4f}, regrown after {args.steps} steps {row['similarity']:.4f}")
+        if args.locomotion:
+            loc = row["locomotion"]
+            print(f"distance original {loc['original']:.3f}, damaged {loc['damaged']:.3f} "
+                  f"({loc['damaged_ratio']:.2f}), regrown {loc['regrown']:.3f} ({loc['regrown_ratio']:.2f})")
+    return 0
+
+
 # --- registry -----------------------------------------------------------------------------
 
-SUBCOMMANDS = [_add_info, _add_convert, _add_evolve, _add_grow]
+SUBCOMMANDS = [_add_info, _add_convert, _add_evolve, _add_grow, _add_train_regen, _add_regrow]
 
 
 def build_parser() -> argparse.ArgumentParser:
