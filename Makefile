@@ -38,6 +38,8 @@ build/notebooks/%.ipynb: notebooks/%.py $(LIB) tools/run_notebook.py $(STAMP)
 
 # --- data each notebook reads (add a line per notebook) ----------------------------------
 build/notebooks/fig_cell_types.ipynb: data/morphologies/walker.vxa
+build/notebooks/fig_evolution_2d.ipynb: $(wildcard data/evolution/*2d_*/generations.csv data/evolution/*2d_*/best_trajectory.npz)
+build/notebooks/fig_evolution_3d.ipynb: $(wildcard data/evolution/3d_*/generations.csv data/evolution/3d_*/best_trajectory.npz)
 
 test: $(STAMP)
 	$(PY) -m pytest

@@ -79,6 +79,8 @@ def _add_evolve(sub):
                    help="simulator (the paper's) or a cheap stand-in for smoke tests")
     p.add_argument("--sim-time", type=float, default=None, help="override the simulated time, s (toy runs)")
     p.add_argument("--settle-time", type=float, default=None, help="override the settle time, s (toy runs)")
+    p.add_argument("--empty-fitness", type=float, default=0.0,
+                   help="fitness of a body with no voxels (paper: 0; the authors' 3D code: -20)")
     p.add_argument("--full-settle", action="store_true",
                    help="simulate the whole settle time even once a body rests (as Voxelyze did)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -96,7 +98,7 @@ def _cmd_evolve(args):
         config = evolve.EvolutionConfig.paper(
             args.dim, args.network, population=args.population, generations=args.generations,
             fitness=args.fitness, sim_time=args.sim_time, settle_time=args.settle_time,
-            settle_early=not args.full_settle)
+            settle_early=not args.full_settle, empty_fitness=args.empty_fitness)
     except ValueError as e:
         raise UserError(str(e)) from None
     try:
@@ -132,6 +134,9 @@ def _add_grow(sub):
     p.add_argument("--dim", type=int, choices=(2, 3), default=None, help="for a raw .npy genome")
     p.add_argument("--network", choices=("ff", "lstm"), default=None, help="for a raw .npy genome")
     p.add_argument("--strip", default=None, metavar="PNG", help="also draw the development strip")
+    p.add_argument("--trajectory", default=None, metavar="NPZ",
+                   help="also simulate the robot at the paper's settings and save its voxel trajectory")
+    p.add_argument("--record-every", type=int, default=250, help="with --trajectory: steps between frames")
     p.set_defaults(func=_cmd_grow)
 
 
@@ -210,6 +215,13 @@ def _cmd_grow(args):
         render.development_strip(fig, list(dev.types[0]))
         fig.savefig(args.strip, dpi=120, bbox_inches="tight")
         plt.close(fig)
+    if args.trajectory:
+        from . import evolve
+
+        if args.record_every < 1:
+            raise UserError("--record-every must be >= 1")
+        info = evolve.save_trajectory(args.trajectory, body, gcfg.dim, record_every=args.record_every)
+        print(f"{args.trajectory}: {info['frames']} frames, distance {info['distance']:.3f} voxel lengths")
     print(f"{out}: {morphology.num_voxels(body)} voxels, {morphology.counts(body)}")
     return 0
 

@@ -24,6 +24,10 @@ text says 0.03). DESIGN.md leaves two numbers open; we take them from the author
 2D elitism 1 (their 2D GA) and 3D elitism 20 = the whole top 20 % (their 3D GA). The 2D
 truncation is not given anywhere for population 300; we use the top 20 % (60), as in 3D.
 
+Empty bodies score 0, as the paper says; the authors' 3D code gave them -20 instead, which
+keeps a small 3D population from settling on the empty body when every grown body's voxel
+cost exceeds its distance (``empty_fitness=-20`` reproduces that).
+
 Simulation shortcut: by default the simulator ends a body's settling phase as soon as the
 body is at rest (``SimConfig.settle_early``), which skips most of the 2D runs' 1 s settle
 (the sheets lie on the floor from the start) and changes fitness only at the level of the
@@ -63,6 +67,7 @@ class EvolutionConfig:
     sim_time: float | None = None  # simulator only: override the simulated time (toy runs)
     settle_time: float | None = None  # simulator only: override the settle time (toy runs)
     settle_early: bool = True  # simulator only: end settling once the body rests (sim shortcut)
+    empty_fitness: float = 0.0  # fitness of a body with no voxels (paper: 0; authors' 3D code: -20)
     reevaluate_elites: bool = False  # re-simulate elites (the simulator is deterministic)
 
     def __post_init__(self):
@@ -266,12 +271,14 @@ def _stats_row(gen: int, ev: Evaluation, bodies: np.ndarray, best_so_far: float,
             "grow_s": round(grow_s, 4), "eval_s": round(eval_s, 4), "wall_s": round(wall_s, 4)}
 
 
-def evaluate_population(bodies: np.ndarray, known: np.ndarray, backend) -> tuple[Evaluation, int, int]:
+def evaluate_population(bodies: np.ndarray, known: np.ndarray, backend,
+                        empty_fitness: float | None = None) -> tuple[Evaluation, int, int]:
     """Fitness of every body; bodies with known fitness (elites) and duplicates are not re-run.
 
     Returns the evaluation, the number of bodies actually evaluated and the number of
     distinct bodies. Elites keep the fitness they were given; their distance and divergence
     are then taken from an identical evaluated body if there is one, else left at 0/False.
+    ``empty_fitness``, if given, replaces the fitness of bodies without voxels.
     """
     n = len(bodies)
     flat = bodies.reshape(n, -1)
@@ -290,6 +297,8 @@ def evaluate_population(bodies: np.ndarray, known: np.ndarray, backend) -> tuple
     out.fitness[has], out.distance[has], out.diverged[has] = ev.fitness[s[has]], ev.distance[s[has]], ev.diverged[s[has]]
     elite = ~np.isnan(known)
     out.fitness[elite] = known[elite]
+    if empty_fitness is not None:
+        out.fitness[~flat.any(axis=1) & ~elite] = empty_fitness
     return out, len(reps), len(first)
 
 
@@ -355,7 +364,7 @@ def run(config: EvolutionConfig, seed: int, out, *, backend=None, progress: bool
             bodies = growth.grow(genomes, gcfg, threads=1).morphology
             t1 = time.perf_counter()
             known = p.state.fitness if not config.reevaluate_elites else np.full(len(genomes), np.nan)
-            ev, n_eval, n_unique = evaluate_population(bodies, known, backend)
+            ev, n_eval, n_unique = evaluate_population(bodies, known, backend, config.empty_fitness)
             t2 = time.perf_counter()
             gen = p.state.generation
             b = int(ga.ranking(ev.fitness)[0])
@@ -431,3 +440,56 @@ def load_run(path) -> RunResult:
     table = pd.read_csv(path / "generations.csv") if (path / "generations.csv").exists() else pd.DataFrame()
     best = _load_npz(path / "best.npz") if (path / "best.npz").exists() else {}
     return RunResult(path=path, config=config, seed=seed, generations=table, best=best)
+
+
+# --- locomotion of an evolved robot ------------------------------------------------------------
+
+def simulate_trajectory(body: np.ndarray, dim: int, *, record_every: int = 250,
+                        settle_early: bool = True, **sim_overrides) -> dict:
+    """Simulate one grown body at the paper's settings, recording its voxels' positions.
+
+    Returns ``t`` (F,) s, ``pos`` (F, voxels, 3) in voxel lengths, ``material`` (voxels,) in
+    the raster order of ``body``'s non-empty voxels, and the run's distance and fitness.
+    """
+    from .sim import SimConfig, simulate
+
+    body = np.asarray(body, dtype=np.uint8)
+    base = SimConfig.paper_3d if dim == 3 else SimConfig.paper_2d
+    config = base(record_every=record_every, settle_early=settle_early, **sim_overrides)
+    if not body.any():
+        raise ValueError("the body is empty: there is nothing to simulate")
+    res = simulate([body], config)
+    traj = res.trajectory[0]
+    return {"t": np.asarray(traj["t"]), "pos": np.asarray(traj["pos"], dtype=np.float32),
+            "material": body[body > 0].astype(np.uint8), "morphology": body,
+            "distance": float(res.distance[0]), "fitness": float(res.fitness[0]),
+            "diverged": bool(res.diverged[0]), "settle_time": config.settle_time}
+
+
+def save_trajectory(path, body: np.ndarray, dim: int, **kwargs) -> dict:
+    """``simulate_trajectory`` written to an .npz (atomically); returns a short summary."""
+    tr = simulate_trajectory(body, dim, **kwargs)
+    provenance.atomic_write_bytes(Path(path), _npz_bytes(**{k: np.asarray(v) for k, v in tr.items()}))
+    return {"frames": len(tr["t"]), "distance": tr["distance"], "fitness": tr["fitness"]}
+
+
+def fitness_curve(tables, column: str = "best_so_far", confidence: float = 0.95) -> "object":
+    """Mean over runs of one generations.csv column, with a bootstrapped confidence interval.
+
+    ``tables`` are the runs' generation tables (pandas DataFrames); runs of different
+    lengths are cut to the shortest. Returns a DataFrame: generation, mean, low, high, runs.
+    """
+    import pandas as pd
+
+    from .metrics import bootstrap_ci
+
+    tables = [t for t in tables if len(t)]
+    if not tables:
+        raise ValueError("fitness_curve needs at least one run with a finished generation")
+    n = min(len(t) for t in tables)
+    values = np.stack([t[column].to_numpy()[:n] for t in tables])  # (runs, generations)
+    rows = []
+    for g in range(n):
+        est, lo, hi = bootstrap_ci(values[:, g], confidence=confidence, seed=g)
+        rows.append({"generation": g, "mean": est, "low": lo, "high": hi, "runs": len(tables)})
+    return pd.DataFrame(rows)

@@ -76,3 +76,29 @@ def development_strip(fig, history, *, titles=None, three_d: bool | None = None)
         (voxels if three_d else sheet)(ax, m, title=t)
         axes.append(ax)
     return axes
+
+
+def locomotion_snapshots(ax, pos, material, *, frames=None, view: str = "top", spacing: float = 0.0,
+                         size: float = 18.0, title: str | None = None):
+    """Draw a robot's voxels at several moments of a simulated run, side by side.
+
+    ``pos`` is (F, voxels, 3) in voxel lengths, ``material`` the voxels' cell types; ``view``
+    ``"top"`` projects onto x-y (flat 2D sheets), ``"side"`` onto x-z (3D bodies). Frames are
+    drawn where the robot was, lightest first, so motion reads left to right; ``spacing``
+    shifts each later frame further along x when the robot barely moves.
+    """
+    pos = np.asarray(pos)
+    material = np.asarray(material, dtype=int)
+    frames = list(range(len(pos))) if frames is None else list(frames)
+    cols = colour_table()[material]
+    j = 1 if view == "top" else 2
+    for k, f in enumerate(frames):
+        shade = 0.35 + 0.65 * (k + 1) / len(frames)
+        ax.scatter(pos[f, :, 0] + k * spacing, pos[f, :, j], s=size, marker="s",
+                   c=cols * shade + (1 - shade), edgecolors="none")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (voxels)")
+    ax.set_ylabel("y (voxels)" if view == "top" else "z (voxels)")
+    if title:
+        ax.set_title(title, fontsize=9)
+    return ax

@@ -231,3 +231,50 @@ def test_missing_ray_says_how_to_install_it(monkeypatch):
     monkeypatch.setattr(builtins, "__import__", no_ray)
     with pytest.raises(backends.RayUnavailable, match=r"pip install 'softregen\[ray\]'"):
         backends.make_backend("ray", backends.StandInFitness(2))
+
+
+def test_empty_fitness_replaces_the_score_of_empty_bodies():
+    bodies = np.zeros((3, 1, 7, 7), np.uint8)
+    bodies[1, 0, 3, 2:5] = [3, 4, 3]
+    ev, _, _ = evolve.evaluate_population(bodies, np.full(3, np.nan), backends.LocalBackend(backends.StandInFitness(2)),
+                                          empty_fitness=-20.0)
+    assert ev.fitness[0] == ev.fitness[2] == -20.0 and ev.fitness[1] > 0
+
+
+def test_fitness_curve_is_the_mean_over_runs_with_a_ci_around_it():
+    a = pd.DataFrame({"best_so_far": [0.0, 1.0, 2.0, 3.0]})
+    b = pd.DataFrame({"best_so_far": [1.0, 2.0, 4.0]})
+    c = evolve.fitness_curve([a, b, b])
+    assert list(c["generation"]) == [0, 1, 2] and (c["runs"] == 3).all()
+    np.testing.assert_allclose(c["mean"], [2 / 3, 5 / 3, 10 / 3])
+    assert (c["low"] <= c["mean"]).all() and (c["mean"] <= c["high"]).all()
+    same = evolve.fitness_curve([a, a])
+    np.testing.assert_array_equal(same["low"], same["high"])
+
+
+def _sim_or_skip():
+    try:
+        import softregen.sim  # noqa: F401
+    except ImportError as e:  # the simulator needs taichi
+        pytest.skip(f"softregen.sim is not importable: {e}")
+
+
+@pytest.mark.slow
+def test_a_toy_run_with_the_simulator_and_its_best_robots_trajectory(tmp_path):
+    _sim_or_skip()
+    config = EvolutionConfig.paper(2, "ff", population=5, generations=2, sim_time=0.02, settle_time=0.01)
+    out = evolve.run(config, 0, tmp_path / "run", progress=False)
+    run = evolve.load_run(out)
+    t = run.generations
+    assert len(t) == 2 and np.isfinite(t[["best", "mean"]].to_numpy()).all()
+    g = int(run.best["best_generation"])
+    body = run.best["morphology"][g]
+    # The run's fitness of its best body is what the simulator gives that body alone.
+    direct = backends.SimulatorFitness(2, {"sim_time": 0.02, "settle_time": 0.01, "settle_early": True})(body[None])
+    assert direct.fitness[0] == pytest.approx(run.best["fitness"][g], abs=1e-12)
+    if body.any():
+        info = evolve.save_trajectory(tmp_path / "traj.npz", body, 2, record_every=20, sim_time=0.02,
+                                      settle_time=0.01)
+        with np.load(tmp_path / "traj.npz") as z:
+            assert z["pos"].shape == (info["frames"], int((body > 0).sum()), 3)
+            np.testing.assert_array_equal(z["material"], body[body > 0])

@@ -52,3 +52,21 @@ def test_balanced_chunks_cover_every_body_once():
     assert sorted(np.concatenate(chunks).tolist()) == list(range(11))
     sizes = [int((bodies[c] > 0).sum()) for c in chunks]
     assert max(sizes) - min(sizes) <= 4
+
+
+@pytest.mark.slow
+def test_simulator_fitness_on_ray_workers_equals_local():
+    try:
+        import softregen.sim  # noqa: F401
+    except ImportError as e:
+        pytest.skip(f"softregen.sim is not importable: {e}")
+    config = growth.GrowthConfig.paper_2d()
+    bodies = growth.grow(growth.random_genomes(6, config, np.random.default_rng(2)), config).morphology
+    fitness = backends.SimulatorFitness(2, {"sim_time": 0.02, "settle_time": 0.01})
+    local = backends.LocalBackend(fitness).evaluate(bodies)
+    if ray.is_initialized():
+        ray.shutdown()
+    with backends.RayBackend(fitness, num_cpus=2) as remote:
+        got = remote.evaluate(bodies)
+    for k in ("fitness", "distance", "diverged"):
+        np.testing.assert_array_equal(getattr(got, k), getattr(local, k))

@@ -1,0 +1,154 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+# ---
+
+# %% [markdown]
+# # Fig. 3: evolving 2D soft robots
+#
+# Growth NCAs (feed-forward and LSTM) evolved by the GA so that the 7x7 sheet they grow from
+# one soft cell travels far (paper section 3.1). Panels: (a) the development of an evolved
+# robot over 10 growth steps; (b) fitness over generations, mean over independent runs with a
+# bootstrapped 95 % confidence interval, feed-forward vs recurrent; (c) evolution against
+# random genomes on one longer run; (d) the evolved robots moving.
+#
+# At `SCALE=cached` the runs are read from `data/evolution/` (made by `softregen evolve`; see
+# `data/MANIFEST.md` for their scale, which is far below the paper's 10 runs of 300 x 500).
+# At `SCALE=tiny` four toy runs with a very short simulated time are made in a scratch folder.
+
+# %% tags=["parameters"]
+from softregen import paper
+
+SCALE = paper.scale()
+
+# %%
+import shutil
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+from softregen import evolve, render
+
+REBUILD = "make -f data.mk evolution-2d"
+NETWORKS = {"ff": "feed forward", "lstm": "recurrent (LSTM)"}
+COLOURS = {"ff": "tab:blue", "lstm": "tab:red"}
+
+if SCALE == "tiny":
+    root = paper.scratch_dir("fig_evolution_2d")
+    toy = dict(population=6, generations=3, sim_time=0.03, settle_time=0.02)
+    for net in NETWORKS:
+        for seed in (0, 1):
+            out = root / f"2d_{net}_s{seed}"
+            shutil.rmtree(out, ignore_errors=True)
+            evolve.run(evolve.EvolutionConfig.paper(2, net, **toy), seed, out, progress=False)
+    demo_path = root / "2d_ff_s0"
+    run_paths = sorted(root.glob("2d_*_s*"))
+    for p in run_paths:  # the robots' motion, simulated as `softregen grow --trajectory` does
+        r = evolve.load_run(p)
+        if r.best["morphology"][int(r.best["best_generation"])].any():
+            evolve.save_trajectory(p / "best_trajectory.npz", r.best["morphology"][int(r.best["best_generation"])], 2,
+                                   record_every=50, sim_time=0.03, settle_time=0.02)
+else:
+    root = paper.data_dir() / "evolution"
+    demo_path = paper.require(root / "demo_2d_ff_p50_g30_s0" / "generations.csv", REBUILD).parent
+    run_paths = sorted(p.parent for p in root.glob("2d_*_s*/generations.csv"))
+    if not run_paths:
+        raise paper.CacheError(f"no 2D evolution runs under {root}; rebuild them with: {REBUILD}")
+
+runs = [evolve.load_run(p) for p in run_paths]
+demo = evolve.load_run(demo_path)
+pd.DataFrame([{"run": r.path.name, "network": r.config.network, "seed": r.seed,
+               "population": r.config.population, "generations done": len(r.generations),
+               "of": r.config.generations, "best fitness": r.generations["best_so_far"].iloc[-1]}
+              for r in runs])
+
+# %% [markdown]
+# ## (a) Development of an evolved robot
+# The best robot of the longest run, from the single soft seed cell (step 0) to step 10.
+
+# %%
+g = int(demo.best["best_generation"])
+fig = plt.figure(figsize=(13, 1.9))
+render.development_strip(fig, list(demo.best["history_types"]))
+fig.legend(handles=render.legend_handles(), loc="lower center", ncol=4, fontsize=8,
+           bbox_to_anchor=(0.5, -0.12), frameon=False)
+fig.suptitle(f"(a) development of the best robot ({demo.path.name}, generation {g}, "
+             f"fitness {demo.best['fitness'][g]:.2f})", fontsize=10, y=1.05)
+paper.save_figure(fig, "fig3a_development_2d")
+
+# %% [markdown]
+# ## (b) Fitness over generations: feed forward vs recurrent
+# Best fitness so far (distance in voxel lengths), mean over runs with a bootstrapped 95 % CI.
+
+# %%
+fig, ax = plt.subplots(figsize=(5.5, 3.4))
+summary = []
+for net, label in NETWORKS.items():
+    tables = [r.generations for r in runs if r.config.network == net]
+    if not tables:
+        continue
+    c = evolve.fitness_curve(tables)
+    ax.plot(c["generation"], c["mean"], color=COLOURS[net], label=f"{label} ({len(tables)} runs)")
+    ax.fill_between(c["generation"], c["low"], c["high"], color=COLOURS[net], alpha=0.25, lw=0)
+    summary.append({"network": label, "runs": len(tables), "generations": len(c),
+                    "final mean best": c["mean"].iloc[-1], "CI low": c["low"].iloc[-1],
+                    "CI high": c["high"].iloc[-1]})
+ax.set_xlabel("generation")
+ax.set_ylabel("best fitness (voxel lengths)")
+ax.set_title("(b) 2D fitness, mean and 95% CI", fontsize=10)
+ax.legend(fontsize=8)
+paper.save_figure(fig, "fig3b_fitness_2d")
+summary = pd.DataFrame(summary)
+paper.save_table(summary, "fig3b_fitness_2d")
+summary
+
+# %% [markdown]
+# ## (c) Evolution against random genomes
+# Generation 0 is a sample of random genomes (weights N(0, 1) x 0.1); the best robot evolution
+# finds is compared with the best and the median of that random sample.
+
+# %%
+t = demo.generations
+random_best, random_median = t["best"].iloc[0], t["median"].iloc[0]
+fig, ax = plt.subplots(figsize=(5.5, 3.4))
+ax.plot(t["generation"], t["best"], color="k", label="best")
+ax.plot(t["generation"], t["mean"], color="tab:gray", label="mean")
+ax.fill_between(t["generation"], t["q25"], t["q75"], color="tab:gray", alpha=0.25, lw=0, label="25-75 %")
+ax.axhline(random_best, color="tab:orange", ls="--", lw=1,
+           label=f"best of {demo.config.population} random genomes")
+ax.axhline(random_median, color="tab:orange", ls=":", lw=1, label="median random genome")
+ax.set_xlabel("generation")
+ax.set_ylabel("fitness (voxel lengths)")
+ax.set_title(f"(c) {demo.path.name}", fontsize=10)
+ax.legend(fontsize=7)
+paper.save_figure(fig, "fig3c_evolution_vs_random_2d")
+pd.DataFrame([{"run": demo.path.name, "random best": random_best, "random median": random_median,
+               "evolved best": t["best"].iloc[-1],
+               "evolved / random best": t["best"].iloc[-1] / random_best if random_best > 0 else np.nan}])
+
+# %% [markdown]
+# ## (d) The evolved robots moving
+# Top view of each run's best robot at five evenly spaced moments after the settle time
+# (lightest first), from `softregen grow RUN --trajectory`. The robots move a few voxel
+# lengths at most, so the frames are drawn side by side, each shifted right by the body's
+# width plus three voxels on top of its real displacement.
+
+# %%
+with_traj = [r for r in runs if (r.path / "best_trajectory.npz").exists()][:5]
+if not with_traj:
+    raise paper.CacheError(f"no best_trajectory.npz under {root}; rebuild them with: {REBUILD}")
+fig, axes = plt.subplots(len(with_traj), 1, figsize=(7, 1.9 * len(with_traj)), squeeze=False)
+for ax, r in zip(axes[:, 0], with_traj):
+    with np.load(r.path / "best_trajectory.npz") as z:
+        t_, pos, mat, dist = z["t"], z["pos"], z["material"], float(z["distance"])
+        settle = float(z["settle_time"])
+    frames = np.linspace(np.searchsorted(t_, settle), len(t_) - 1, 5).astype(int)
+    render.locomotion_snapshots(ax, pos, mat, frames=frames, view="top", spacing=np.ptp(pos[0, :, 0]) + 3,
+                                title=f"{r.path.name}: distance {dist:.2f} voxel lengths in "
+                                      f"{t_[-1] - settle:.2f} s (frames spaced apart)")
+fig.tight_layout()
+paper.save_figure(fig, "fig3d_locomotion_2d")

@@ -1,0 +1,133 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+# ---
+
+# %% [markdown]
+# # Fig. 4: evolving 3D soft robots
+#
+# Growth NCAs evolved to grow 7x7x7 robots (on a 9x9x9 grid) that travel far, with the
+# paper's voxel cost: fitness = distance - 0.0583 per voxel (section 3.2). Panels: (a) the
+# development of an evolved robot; (b) fitness over generations, mean over runs with a
+# bootstrapped 95 % CI, feed-forward vs recurrent; (c) the best grown robots and how they move.
+#
+# At `SCALE=cached` the runs are read from `data/evolution/` (made by `softregen evolve`; see
+# `data/MANIFEST.md` for their scale, far below the paper's 24 runs of 100 x 300). At
+# `SCALE=tiny` four toy runs with a very short simulated time are made in a scratch folder.
+
+# %% tags=["parameters"]
+from softregen import paper
+
+SCALE = paper.scale()
+
+# %%
+import shutil
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+from softregen import evolve, render
+
+REBUILD = "make -f data.mk evolution-3d"
+NETWORKS = {"ff": "feed forward", "lstm": "recurrent (LSTM)"}
+COLOURS = {"ff": "tab:blue", "lstm": "tab:red"}
+
+if SCALE == "tiny":
+    root = paper.scratch_dir("fig_evolution_3d")
+    toy = dict(population=4, generations=2, sim_time=0.01, settle_time=0.005)
+    for net in NETWORKS:
+        for seed in (0, 1):
+            out = root / f"3d_{net}_s{seed}"
+            shutil.rmtree(out, ignore_errors=True)
+            evolve.run(evolve.EvolutionConfig.paper(3, net, **toy), seed, out, progress=False)
+    run_paths = sorted(root.glob("3d_*_s*"))
+    for p in run_paths:  # the robots' motion, simulated as `softregen grow --trajectory` does
+        r = evolve.load_run(p)
+        body = r.best["morphology"][int(r.best["best_generation"])]
+        if body.any():
+            evolve.save_trajectory(p / "best_trajectory.npz", body, 3, record_every=50,
+                                   sim_time=0.01, settle_time=0.005)
+else:
+    root = paper.data_dir() / "evolution"
+    run_paths = sorted(p.parent for p in root.glob("3d_*_s*/generations.csv"))
+    if not run_paths:
+        raise paper.CacheError(f"no 3D evolution runs under {root}; rebuild them with: {REBUILD}")
+
+runs = [evolve.load_run(p) for p in run_paths]
+pd.DataFrame([{"run": r.path.name, "network": r.config.network, "seed": r.seed,
+               "population": r.config.population, "generations done": len(r.generations),
+               "of": r.config.generations, "best fitness": r.generations["best_so_far"].iloc[-1],
+               "voxels of best": int(r.generations["best_voxels"].iloc[-1])} for r in runs])
+
+# %% [markdown]
+# ## (a) Development of an evolved robot
+# The best robot over all runs, from the single soft seed cell (step 0) to step 10. (The
+# authors' code then removes voxels with no face neighbour; the simulated body is the last
+# panel after that pruning.)
+
+# %%
+best_run = max(runs, key=lambda r: r.generations["best_so_far"].iloc[-1])
+g = int(best_run.best["best_generation"])
+history = list(best_run.best["history_types"])
+fig = plt.figure(figsize=(16, 2.2))
+render.development_strip(fig, history[::2] + [best_run.best["morphology"][g]],
+                         titles=[f"step {k}" for k in range(0, len(history), 2)] + ["simulated"])
+fig.legend(handles=render.legend_handles(), loc="lower center", ncol=4, fontsize=8,
+           bbox_to_anchor=(0.5, -0.08), frameon=False)
+fig.suptitle(f"(a) development of the best robot ({best_run.path.name}, generation {g}, "
+             f"fitness {best_run.best['fitness'][g]:.2f})", fontsize=10, y=1.04)
+paper.save_figure(fig, "fig4a_development_3d")
+
+# %% [markdown]
+# ## (b) Fitness over generations: feed forward vs recurrent
+# Best fitness so far (distance minus voxel cost), mean over runs with a bootstrapped 95 % CI.
+
+# %%
+fig, ax = plt.subplots(figsize=(5.5, 3.4))
+summary = []
+for net, label in NETWORKS.items():
+    tables = [r.generations for r in runs if r.config.network == net]
+    if not tables:
+        continue
+    c = evolve.fitness_curve(tables)
+    ax.plot(c["generation"], c["mean"], color=COLOURS[net], label=f"{label} ({len(tables)} runs)")
+    ax.fill_between(c["generation"], c["low"], c["high"], color=COLOURS[net], alpha=0.25, lw=0)
+    summary.append({"network": label, "runs": len(tables), "generations": len(c),
+                    "final mean best": c["mean"].iloc[-1], "CI low": c["low"].iloc[-1],
+                    "CI high": c["high"].iloc[-1]})
+ax.set_xlabel("generation")
+ax.set_ylabel("best fitness (distance - voxel cost)")
+ax.set_title("(b) 3D fitness, mean and 95% CI", fontsize=10)
+ax.legend(fontsize=8)
+paper.save_figure(fig, "fig4b_fitness_3d")
+summary = pd.DataFrame(summary)
+paper.save_table(summary, "fig4b_fitness_3d")
+summary
+
+# %% [markdown]
+# ## (c) The evolved robots and how they move
+# Each run's best body, and a side view (x-z) of it at five moments after the settle time
+# (lightest first; frames shifted right by the body's width plus three voxels on top of the
+# real displacement), from `softregen grow RUN --trajectory`.
+
+# %%
+shown = [r for r in runs if (r.path / "best_trajectory.npz").exists()][:5]
+if not shown:
+    raise paper.CacheError(f"no best_trajectory.npz under {root}; rebuild them with: {REBUILD}")
+fig = plt.figure(figsize=(11, 2.3 * len(shown)))
+for i, r in enumerate(shown):
+    with np.load(r.path / "best_trajectory.npz") as z:
+        t_, pos, mat, dist = z["t"], z["pos"], z["material"], float(z["distance"])
+        settle, body = float(z["settle_time"]), z["morphology"]
+    ax = fig.add_subplot(len(shown), 3, 3 * i + 1, projection="3d")
+    render.voxels(ax, body, title=r.path.name)
+    ax = fig.add_subplot(len(shown), 3, (3 * i + 2, 3 * i + 3))
+    frames = np.linspace(np.searchsorted(t_, settle), len(t_) - 1, 5).astype(int)
+    render.locomotion_snapshots(ax, pos, mat, frames=frames, view="side", spacing=np.ptp(pos[0, :, 0]) + 3,
+                                size=8, title=f"distance {dist:.2f} voxel lengths, {len(mat)} voxels")
+fig.tight_layout()
+paper.save_figure(fig, "fig4c_robots_3d")
