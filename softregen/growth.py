@@ -200,21 +200,47 @@ def _linear(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return torch.baddbmm(b[:, None, :], x, w.transpose(1, 2))
 
 
-def _ff(params, x):
-    h = torch.tanh(torch.bmm(x, params["l1.weight"].transpose(1, 2)))
-    h = torch.tanh(_linear(h, params["l2.weight"], params["l2.bias"]))
-    return _linear(h, params["l3.weight"], params["l3.bias"])
+# Biases ride inside the matrix products: every layer's input ends in a constant 1, and a
+# layer feeding another tanh layer gets one extra unit whose pre-activation is this value, so
+# that its tanh is exactly 1.0 in float32 and carries the 1 on to the next layer.
+_ONE_UNIT = 20.0
 
 
-def _lstm(params, x, h, c):
+def _augment(w: torch.Tensor, b: torch.Tensor, carry_one: bool) -> torch.Tensor:
+    """(P, out, in) weights and (P, out) bias -> (P, in + 1, out [+ 1]), ready for x @ w."""
+    w = torch.cat([w, b[:, :, None]], dim=2)
+    if carry_one:
+        one = torch.zeros((w.shape[0], 1, w.shape[2]), dtype=w.dtype)
+        one[:, 0, -1] = _ONE_UNIT
+        w = torch.cat([w, one], dim=1)
+    return w.transpose(1, 2).contiguous()
+
+
+def _prepare(params: dict, config: GrowthConfig) -> dict:
+    """The per-chunk weights in the form the step uses (inputs scaled once, biases folded)."""
+    w1 = _augment(params["l1.weight"] * config.input_scale, params["l1.bias"], carry_one=True)
+    if config.network == "ff":
+        return {"w1": w1, "w2": _augment(params["l2.weight"], params["l2.bias"], carry_one=True),
+                "w3": _augment(params["l3.weight"], params["l3.bias"], carry_one=False)}
+    w_ih = _augment(params["lstm.weight_ih"], params["lstm.bias_ih"] + params["lstm.bias_hh"], carry_one=False)
+    return {"w1": w1, "w_ih": w_ih, "w_hh": params["lstm.weight_hh"].transpose(1, 2).contiguous(),
+            "w2": params["l2.weight"], "b2": params["l2.bias"]}
+
+
+def _ff(w, x):
+    h = torch.tanh(torch.bmm(x, w["w1"]))
+    h = torch.tanh(torch.bmm(h, w["w2"]))
+    return torch.bmm(h, w["w3"])
+
+
+def _lstm(w, x, h, c):
     """One LSTM step per cell (torch's equations, gate order i, f, g, o)."""
-    x = torch.tanh(torch.bmm(x, params["l1.weight"].transpose(1, 2)))
-    gates = (_linear(x, params["lstm.weight_ih"], params["lstm.bias_ih"] + params["lstm.bias_hh"])
-             + torch.bmm(h, params["lstm.weight_hh"].transpose(1, 2)))
+    x = torch.tanh(torch.bmm(x, w["w1"]))
+    gates = torch.baddbmm(torch.bmm(x, w["w_ih"]), h, w["w_hh"])
     i, f, g, o = gates.chunk(4, dim=2)
     c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
     h = torch.sigmoid(o) * torch.tanh(c)
-    return _linear(h, params["l2.weight"], params["l2.bias"]), h, c
+    return _linear(h, w["w2"], w["b2"]), h, c
 
 
 def prune_unattached(bodies: np.ndarray) -> np.ndarray:
@@ -274,12 +300,24 @@ def grow(genomes, config: GrowthConfig, *, history: bool = False, chunk: int = C
                        alpha=np.concatenate([q[2] for q in parts]))
 
 
+def _alive(state: torch.Tensor, config: GrowthConfig, cells_padded: int) -> torch.Tensor:
+    """(P, N): does some alpha in each updated cell's neighbourhood exceed the threshold?
+
+    A separable 3-wide max over each axis of the padded alpha grid, cheaper than reducing
+    the gathered neighbourhoods.
+    """
+    d, gp, m, s = config.dim, config.grid + 2, config.margin, config.side
+    a = state[:, cells_padded:2 * cells_padded].view(state.shape[0], *(gp,) * d)
+    for axis in range(1, d + 1):
+        n = a.shape[axis] - 2
+        a = torch.maximum(torch.maximum(a.narrow(axis, 0, n), a.narrow(axis, 1, n)), a.narrow(axis, 2, n))
+    # Index i of the result is the window centred on grid cell i.
+    return a[(slice(None),) + (slice(m, m + s),) * d].reshape(state.shape[0], -1) > config.alive_threshold
+
+
 def _grow_batch(g: torch.Tensor, config: GrowthConfig, history: bool):
     """Develop one batch of genomes: every step is a gather and a few batched matrix products."""
-    params = dict(unflatten(g, config))
-    # Inputs are scaled once, in the weights; the bias becomes the weight of a constant input.
-    params["l1.weight"] = torch.cat([params["l1.weight"] * config.input_scale,
-                                     params["l1.bias"][:, :, None]], dim=2)
+    params = _prepare(unflatten(g, config), config)
     p, k = g.shape[0], 3 ** config.dim
     region, idx, centre, cells_padded = _layout(config)
     n = len(region)
@@ -303,7 +341,7 @@ def _grow_batch(g: torch.Tensor, config: GrowthConfig, history: bool):
     record()
     for _ in range(config.steps):
         x = torch.gather(state, 1, full_idx).view(p, n, 2 * k + 1)  # (P, N, 2 * 3**d + 1)
-        alive = x[:, :, k:2 * k].amax(dim=2) > config.alive_threshold  # (P, N)
+        alive = _alive(state, config, cells_padded)  # (P, N)
         # Only cells alive in some individual need the network (dead cells become empty);
         # early in development that is a small box around the seed.
         anyone = alive.any(dim=0)
