@@ -40,6 +40,11 @@ build/notebooks/%.ipynb: notebooks/%.py $(LIB) tools/run_notebook.py $(STAMP)
 build/notebooks/fig_cell_types.ipynb: data/morphologies/walker.vxa
 build/notebooks/fig_evolution_2d.ipynb: $(wildcard data/evolution/*2d_*/generations.csv data/evolution/*2d_*/best_trajectory.npz)
 build/notebooks/fig_evolution_3d.ipynb: $(wildcard data/evolution/3d_*/generations.csv data/evolution/3d_*/best_trajectory.npz)
+build/notebooks/fig_training_curves.ipynb: $(wildcard data/regen/*/loss.csv data/regen/*/summary.json)
+build/notebooks/fig_growth_nca.ipynb: $(wildcard data/regen/*/eval.json data/regen/*/model.pt)
+build/notebooks/fig_regeneration.ipynb: $(wildcard data/regen/*/eval.json data/regen/*/model.pt)
+build/notebooks/table_similarity.ipynb: $(wildcard data/regen/*/eval.json)
+build/notebooks/table_locomotion_recovery.ipynb: $(wildcard data/regen/*/eval.json)
 
 test: $(STAMP)
 	$(PY) -m pytest

@@ -243,6 +243,7 @@ def _add_train_regen(sub):
                    help="released: depthwise perception, 32-32; paper-text: full perception, 64-64")
     p.add_argument("--largest-component", action="store_true", help="train on the target's largest piece")
     p.add_argument("--threads", type=int, default=1, help="torch threads")
+    p.add_argument("--checkpoint-every", type=int, default=250, help="training steps between checkpoints")
     p.add_argument("--tiny", action="store_true", help="toy settings (tests, SCALE=tiny notebooks)")
     p.add_argument("--progress", action="store_true", help="show a progress bar")
     p.set_defaults(func=_cmd_train_regen)
@@ -257,7 +258,7 @@ def _cmd_train_regen(args):
         m = morphology.largest_component(m)
     nca_cfg = NCAConfig.paper_text() if args.arch == "paper-text" else NCAConfig.released()
     kw = dict(steps=args.steps, loss_threshold=args.loss_threshold, threshold_window=args.window,
-              iou=args.iou, threads=args.threads)
+              iou=args.iou, threads=args.threads, checkpoint_every=args.checkpoint_every)
     try:
         if args.tiny:
             cfg = train.TrainConfig.tiny(**kw)
@@ -274,7 +275,13 @@ def _cmd_train_regen(args):
 def _add_regrow(sub):
     p = sub.add_parser("regrow", help="grow a trained NCA, damage the body and regrow it; print similarity")
     p.add_argument("model", metavar="MODEL", help="model.pt written by train-regen")
-    p.add_argument("--damage", required=True, choices=("left", "right", "top", "bottom", "front", "back", "sphere"))
+    p.add_argument("--damage", required=True,
+                   choices=("left", "right", "top", "bottom", "front", "back", "sphere", "all"),
+                   help="one damage, or all: the six cuts over --trials runs (with --out: full evaluation)")
+    p.add_argument("--trials", type=int, default=8, help="stochastic runs for --damage all (default 8)")
+    p.add_argument("--stability-steps", type=int, default=1000,
+                   help="for --damage all: steps from the seed for the stability check (default 1000)")
+    p.add_argument("--out", metavar="FILE", help="for --damage all: write the evaluation (curves, bodies) as JSON")
     p.add_argument("--steps", type=int, default=200, help="regrowth steps after the damage (default 200)")
     p.add_argument("--grow-steps", type=int, default=60, help="growth steps from the seed (default 60)")
     p.add_argument("--seed", type=int, default=0)
@@ -296,6 +303,8 @@ def _cmd_regrow(args):
         raise UserError(f"{args.model} holds no target morphology (not written by train-regen?)")
     if args.steps < 0 or args.grow_steps < 0:
         raise UserError("--steps and --grow-steps must be >= 0")
+    if args.damage == "all":
+        return _regrow_all(args, model, payload)
     res = train.regrow_once(model, payload["target"], args.damage, grow_steps=args.grow_steps,
                             regrow_steps=args.steps, seed=args.seed)
     row = {"model": args.model, "damage": args.damage, "grow_steps": args.grow_steps,
@@ -314,6 +323,47 @@ def _cmd_regrow(args):
             loc = row["locomotion"]
             print(f"distance original {loc['original']:.3f}, damaged {loc['damaged']:.3f} "
                   f"({loc['damaged_ratio']:.2f}), regrown {loc['regrown']:.3f} ({loc['regrown_ratio']:.2f})")
+    return 0
+
+
+def _regrow_all(args, model, payload):
+    import numpy as np
+
+    from . import metrics, provenance, train
+
+    if args.trials < 1:
+        raise UserError("--trials must be >= 1")
+    res = train.evaluate(model, payload["target"], trials=args.trials, grow_steps=args.grow_steps,
+                         regrow_steps=args.steps, stability_steps=args.stability_steps, seed=args.seed)
+    summary = {"growth_final": float(np.mean(res["growth"]["final"]))}
+    for kind, v in res["damage"].items():
+        summary[kind] = float(np.mean(v["final"]))
+    if "stability" in res:
+        summary["stability"] = float(np.mean(res["stability"]["final"]))
+    if args.locomotion:
+        if not metrics.sim_available():
+            raise UserError("--locomotion needs the simulator (softregen.sim), which is not available")
+        target = payload["target"]
+        kinds = list(res["damage"])
+        bodies = [target] + [np.array(res["damage"][k][e], np.uint8) for k in kinds
+                             for e in ("damaged_example", "regrown_example")]
+        d = metrics.distances(bodies)
+        res["locomotion"] = {"original": d[0]}
+        for i, k in enumerate(kinds):
+            dd, dr = d[1 + 2 * i], d[2 + 2 * i]
+            res["locomotion"][k] = {"damaged": dd, "regrown": dr,
+                                    "damaged_ratio": dd / d[0] if d[0] > 0 else None,
+                                    "regrown_ratio": dr / d[0] if d[0] > 0 else None}
+        summary["locomotion"] = res["locomotion"]
+    if args.out:
+        res["provenance"] = provenance.record(
+            {"grow_steps": args.grow_steps, "regrow_steps": args.steps, "trials": args.trials,
+             "stability_steps": args.stability_steps}, args.seed, model=args.model,
+            model_steps=payload.get("steps"), target_name=payload.get("target_name"))
+        res["summary"] = summary
+        provenance.atomic_write_json(args.out, res)
+    print(json.dumps(summary) if args.json else
+          "; ".join(f"{k} {v:.4f}" for k, v in summary.items() if isinstance(v, float)))
     return 0
 
 

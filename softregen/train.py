@@ -158,7 +158,7 @@ class Trainer:
 
     def load_state_dict(self, d: dict) -> None:
         # The step budget and the stopping rule may change between runs; nothing else may.
-        budget = ("steps", "loss_threshold", "threshold_window")
+        budget = ("steps", "loss_threshold", "threshold_window", "checkpoint_every")
         same = {k: v for k, v in d["config"].items() if k not in budget} == \
             {k: v for k, v in self.config.to_dict().items() if k not in budget}
         if not same or d["seed"] != self.seed or not np.array_equal(d["target"], self.target_np):
@@ -247,11 +247,20 @@ def train(target, out_dir, config: TrainConfig = TrainConfig(), *, seed: int = 0
         from tqdm import tqdm
         bar = tqdm(total=config.steps, initial=trainer.step, unit="step")
     stop = "steps"
+    # SIGTERM (e.g. `kill PID`) ends the run cleanly after the current step: checkpoint, model, summary.
+    import signal
+
+    interrupted = []
+    previous = signal.signal(signal.SIGTERM, lambda *_: interrupted.append(True)) \
+        if threading_main() else None
     with open(log_path, "a", newline="") as f:
         writer = csv.DictWriter(f, LOG_FIELDS)
         if new_log:
             writer.writeheader()
         while trainer.step < config.steps:
+            if interrupted:
+                stop = "interrupted"
+                break
             if trainer.converged():
                 stop = "loss_threshold"
                 break
@@ -270,6 +279,8 @@ def train(target, out_dir, config: TrainConfig = TrainConfig(), *, seed: int = 0
                 trainer.save_checkpoint(ckpt)
         if trainer.step >= config.steps and trainer.converged():
             stop = "loss_threshold"
+    if previous is not None:
+        signal.signal(signal.SIGTERM, previous)
     if bar is not None:
         bar.close()
     trainer.save_checkpoint(ckpt)
@@ -283,6 +294,13 @@ def train(target, out_dir, config: TrainConfig = TrainConfig(), *, seed: int = 0
                "code_version": provenance.code_version(), "finished_utc": _utc()}
     provenance.atomic_write_json(out / "summary.json", summary)
     return summary
+
+
+def threading_main() -> bool:
+    """Signal handlers can only be installed from the main thread."""
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
 
 
 def _utc() -> str:
@@ -391,3 +409,39 @@ def regrow_once(model: NCA, target, kind: str, *, grow_steps: int = 60, regrow_s
     g, d, r = (types(s, model.config) for s in (grown, damaged, regrown))
     return {"grown": g, "damaged": d, "regrown": r, "similarity_grown": similarity(g, target_np),
             "similarity_damaged": similarity(d, target_np), "similarity": similarity(r, target_np)}
+
+
+# --- the bodies of the cached results, and a toy run for SCALE=tiny notebooks ----------------
+
+# Target bodies of data/regen/ (named by their Voxelyze reference ids; each trained on its largest
+# face-connected piece, all contain the grid centre where the seed cell starts).
+REGEN_TARGETS = {
+    "legged-038": "reference/voxelyze/voxelyze_3d_legged_calibration.json#3d-legged-11-038",
+    "legged-025": "reference/voxelyze/voxelyze_3d_legged_calibration.json#3d-legged-11-025",
+    "walker-047": "reference/voxelyze/voxelyze_3d_calibration.json#3d-1-047",
+}
+
+
+def tiny_body() -> np.ndarray:
+    """A 5x5x5 four-material body around the centre cell, for toy runs."""
+    m = np.zeros((5, 5, 5), np.uint8)
+    m[0:3, 2, 2] = [3, 3, 1]
+    m[2, 1:4, 1:4] = 2
+    m[2, 2, 2] = 1
+    m[0, 2, 1] = 4
+    return m
+
+
+def tiny_run(folder, *, steps: int = 20) -> Path:
+    """Train and evaluate a toy NCA in ``folder`` (the layout of a cached run: loss.csv,
+    model.pt, eval.json); reuses the folder's results if they are already there."""
+    from .nca import load_model
+
+    folder = Path(folder)
+    if not (folder / "eval.json").exists():
+        train(tiny_body(), folder, TrainConfig.tiny(steps=steps), seed=0, target_name="tiny")
+        model, payload = load_model(folder / "model.pt")
+        res = evaluate(model, payload["target"], trials=2, grow_steps=8, regrow_steps=8, stability_steps=16)
+        res["provenance"] = provenance.record({"trials": 2, "grow_steps": 8, "regrow_steps": 8}, 0)
+        provenance.atomic_write_json(folder / "eval.json", res)
+    return folder

@@ -128,3 +128,32 @@ def test_cli_train_regen_and_regrow(body, tmp_path, capsys):
     np.save(tmp_path / "big.npy", np.ones((10, 10, 10), np.uint8))
     assert cli.main(["train-regen", str(tmp_path / "big.npy"), "--out", str(tmp_path / "b"), "--tiny"]) == 2
     assert "9x9x9" in capsys.readouterr().err
+
+
+def test_cli_regrow_all_writes_the_evaluation(body, tmp_path, capsys):
+    np.save(tmp_path / "body.npy", body)
+    out = tmp_path / "run"
+    cli.main(["train-regen", str(tmp_path / "body.npy"), "--out", str(out), "--tiny", "--steps", "2"])
+    capsys.readouterr()
+    ev = tmp_path / "eval.json"
+    assert cli.main(["regrow", str(out / "model.pt"), "--damage", "all", "--trials", "2", "--steps", "3",
+                     "--grow-steps", "4", "--stability-steps", "6", "--out", str(ev), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert set(damage.CUTS) <= set(summary)
+    saved = json.loads(ev.read_text())
+    assert saved["summary"] == summary and saved["provenance"]["seed"] == 0
+
+
+def test_sigterm_stops_cleanly_and_the_run_resumes(body, tmp_path):
+    import os
+    import signal
+    import threading
+
+    cfg = train.TrainConfig.tiny(steps=100000, checkpoint_every=1000)
+    threading.Timer(3.0, lambda: os.kill(os.getpid(), signal.SIGTERM)).start()
+    s = train.train(body, tmp_path / "r", cfg, seed=0)
+    assert s["stop"] == "interrupted" and 0 < s["steps"] < 100000
+    assert (tmp_path / "r" / "model.pt").exists()
+    more = train.train(body, tmp_path / "r", train.TrainConfig.tiny(steps=s["steps"] + 2, checkpoint_every=1000), seed=0)
+    assert more["steps"] == s["steps"] + 2
+    assert len(pd.read_csv(tmp_path / "r" / "loss.csv")) == s["steps"] + 2

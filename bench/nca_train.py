@@ -1,0 +1,123 @@
+"""Training speed of the regeneration NCA (paper section 4.2, Algorithm 1), in iterations/s.
+
+One iteration = one training step at the paper's settings: a 7x7x7 grid, batch 5, T ~ U[48, 64]
+NCA steps (the mean, 56, is used so that variants do equal work), loss, backward, Adam step.
+
+Variants:
+  conv3d      a straightforward loop: conv3d perception, 1x1x1 conv3d layers, max_pool3d masks
+  fast        softregen.nca (gathered neighbourhoods, one batched matmul per perception)
+  compile     fast step under torch.compile (inductor; slow to compile, only with --compile)
+Each at the released architecture (depthwise perception, 32-32) and the paper-text one (full
+perception, 64-64), with 1 and 2 torch threads; --parallel K also runs K trainings at once
+(separate processes) and reports their summed rate.
+
+    .venv/bin/python bench/nca_train.py [--iters 20] [--parallel 2] [--compile]
+
+The machine is shared: the script prints ``uptime`` before and after; timings under load are
+pessimistic.
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import os
+import subprocess
+import time
+
+import torch
+
+from softregen.nca import NCA, NCAConfig, seed_state
+from softregen.train import per_sample_loss
+
+SHAPE, BATCH, T = (7, 7, 7), 5, 56
+
+
+def _target():
+    m = torch.zeros(SHAPE, dtype=torch.long)
+    m[1:6, 2:5, 2:5] = 3
+    m[0:2, 1, 1] = 1
+    return m
+
+
+def conv_forward(model, x, steps, gen):
+    for _ in range(steps):
+        fire = torch.rand(x.shape[:-1], generator=gen) < model.config.fire_rate
+        x = model.conv_step(x, fire)
+    return x
+
+
+def time_training(variant: str, config: NCAConfig, threads: int, iters: int, warmup: int = 2) -> float:
+    torch.set_num_threads(threads)
+    model = NCA(config, seed=0)
+    opt = torch.optim.Adam(model.parameters(), lr=2e-4)
+    target = _target()
+    gen = torch.Generator().manual_seed(0)
+    x0 = seed_state(SHAPE, config, generator=gen, batch=BATCH)
+    if variant == "conv3d":
+        run = lambda x: conv_forward(model, x, T, gen)  # noqa: E731
+    elif variant == "fast":
+        run = lambda x: model(x, T, generator=gen)  # noqa: E731
+    elif variant == "compile":
+        step = torch.compile(lambda x: model(x, 1, generator=None), dynamic=False)
+
+        def run(x):
+            for _ in range(T):
+                x = step(x)
+            return x
+    else:
+        raise ValueError(variant)
+    for i in range(warmup + iters):
+        if i == warmup:
+            t0 = time.perf_counter()
+        out = run(x0)
+        loss = per_sample_loss(out, target)["loss"].mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    return iters / (time.perf_counter() - t0)
+
+
+def _worker(args):
+    return time_training(*args)
+
+
+def uptime() -> str:
+    try:
+        return subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
+    except OSError:
+        return "?"
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--iters", type=int, default=20, help="timed iterations per variant")
+    ap.add_argument("--parallel", type=int, default=2, help="also run this many trainings at once (0: skip)")
+    ap.add_argument("--compile", action="store_true", help="also time torch.compile (minutes to compile)")
+    ap.add_argument("--skip-conv3d", action="store_true")
+    args = ap.parse_args()
+    print(f"# cpus {os.cpu_count()}, torch {torch.__version__}")
+    print(f"# load before: {uptime()}")
+    archs = {"released (depthwise, 32-32)": NCAConfig.released(),
+             "paper text (full, 64-64)": NCAConfig.paper_text()}
+    print(f"{'variant':10s} {'architecture':28s} {'threads':>7s} {'it/s':>7s} {'20k steps (min)':>16s}")
+    variants = ["fast"] + ([] if args.skip_conv3d else ["conv3d"]) + (["compile"] if args.compile else [])
+    for variant in variants:
+        for name, cfg in archs.items():
+            for threads in (1, 2):
+                rate = time_training(variant, cfg, threads, args.iters)
+                print(f"{variant:10s} {name:28s} {threads:7d} {rate:7.2f} {20000 / rate / 60:16.1f}", flush=True)
+    if args.parallel > 1:
+        cfg = NCAConfig.released()
+        ctx = mp.get_context("spawn")
+        with ctx.Pool(args.parallel) as pool:
+            t0 = time.perf_counter()
+            rates = pool.map(_worker, [("fast", cfg, 1, args.iters)] * args.parallel)
+            wall = time.perf_counter() - t0
+        print(f"parallel: {args.parallel} trainings x 1 thread, released: per training "
+              f"{', '.join(f'{r:.2f}' for r in rates)} it/s, summed {sum(rates):.2f} it/s (wall {wall:.0f} s)")
+    print(f"# load after: {uptime()}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,84 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+# ---
+
+# %% [markdown]
+# # Regeneration after severe damage (paper Fig. 8)
+#
+# Each body is grown from the seed for 60 steps, cut (three of the seven columns along one
+# axis removed: type empty, alive and hidden channels zero; `softregen.damage` names which
+# array axis each cut is) and left to the NCA for 200 steps. Top: the damaged body and the
+# regrowth at a few steps, for two cuts per body (regrown from the cached model with the
+# evaluation's seeds). Bottom: the similarity to the target during regrowth for all six cuts,
+# mean and range over the cached evaluation's trials (`data/regen/<body>/eval.json`).
+
+# %% tags=["parameters"]
+from softregen import paper
+
+SCALE = paper.scale()
+
+# %%
+import matplotlib.pyplot as plt
+import numpy as np
+import torch
+
+from softregen import damage, render, train
+from softregen.nca import load_model, seed_state, types
+
+if SCALE == "tiny":
+    runs = {"tiny": train.tiny_run(paper.scratch_dir("regen_tiny"), steps=10)}
+else:
+    runs = {name: paper.data_dir() / "regen" / name for name in train.REGEN_TARGETS}
+
+
+def rebuild(name):
+    return f"make -f data.mk data/regen/{name}/eval.json"
+
+
+evals = {name: paper.read_json(d / "eval.json", rebuild(name)) for name, d in runs.items()}
+models = {name: load_model(paper.require(d / "model.pt", rebuild(name))) for name, d in runs.items()}
+SHOWN_CUTS = ("left", "top")
+
+# %%
+for name, (model, payload) in models.items():
+    ev = evals[name]
+    target = payload["target"]
+    gen = torch.Generator().manual_seed(ev["seed"])
+    with torch.no_grad():
+        grown = model(seed_state(target.shape, model.config, generator=gen)[None], ev["grow_steps"], generator=gen)
+    n_regrow = ev["regrow_steps"]
+    shows = sorted({1, 5, 10, 50, n_regrow} & set(range(1, n_regrow + 1)))
+    fig = plt.figure(figsize=(2.0 * (len(shows) + 2), 2.3 * len(SHOWN_CUTS)))
+    for row, cut in enumerate(SHOWN_CUTS):
+        x = damage.apply(grown, damage.cut_mask(target.shape, cut))
+        hist = {0: types(x[0], model.config)}
+        with torch.no_grad():
+            for t in range(1, n_regrow + 1):
+                x = model(x, 1, generator=gen)
+                if t in shows:
+                    hist[t] = types(x[0], model.config)
+        panels = [target, hist[0]] + [hist[t] for t in shows]
+        titles = ["target", f"{cut} cut"] + [f"+{t} steps" for t in shows]
+        for i, (m, title) in enumerate(zip(panels, titles)):
+            ax = fig.add_subplot(len(SHOWN_CUTS), len(panels), row * len(panels) + i + 1, projection="3d")
+            render.voxels(ax, m, title=title)
+    fig.suptitle(f"{name}: regeneration after cuts", y=1.0)
+    paper.save_figure(fig, f"fig_regeneration_{name}")
+
+# %%
+fig, axes = plt.subplots(1, len(evals), figsize=(4.2 * len(evals), 3.2), squeeze=False, sharey=True)
+for ax, (name, ev) in zip(axes[0], evals.items()):
+    for cut, v in ev["damage"].items():
+        sims = np.array(v["similarity"])
+        line, = ax.plot(v["steps"], sims.mean(1), label=cut)
+        ax.fill_between(v["steps"], sims.min(1), sims.max(1), color=line.get_color(), alpha=0.15)
+    ax.set_title(name)
+    ax.set_xlabel("steps after the cut")
+axes[0][0].set_ylabel("similarity to target")
+axes[0][0].legend(frameon=False, ncol=2)
+fig.tight_layout()
+paper.save_figure(fig, "fig_regeneration")

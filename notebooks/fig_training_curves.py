@@ -1,0 +1,70 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+# ---
+
+# %% [markdown]
+# # Training curves of the regeneration NCAs (paper Fig. 6)
+#
+# Loss of pool training with damage (Algorithm 1) for each target body:
+# 0.5 CE(non-empty) + 0.5 CE(empty) + IoU, per training step, with a running mean.
+# The cached runs are under `data/regen/<body>/loss.csv` (see `data/MANIFEST.md` for their
+# settings and scale); at `SCALE=tiny` a toy NCA is trained in a scratch folder.
+
+# %% tags=["parameters"]
+from softregen import paper
+
+SCALE = paper.scale()
+
+# %%
+import json
+
+import matplotlib.pyplot as plt
+import pandas as pd
+
+from softregen import train
+
+if SCALE == "tiny":
+    runs = {"tiny": train.tiny_run(paper.scratch_dir("regen_tiny"), steps=10)}
+else:
+    runs = {name: paper.data_dir() / "regen" / name for name in train.REGEN_TARGETS}
+
+
+def rebuild(name):
+    return f"make -f data.mk data/regen/{name}/eval.json"
+
+
+logs = {name: paper.read_table(d / "loss.csv", rebuild(name)) for name, d in runs.items()}
+summaries = {name: paper.read_json(d / "summary.json", rebuild(name)) for name, d in runs.items()}
+configs = {name: paper.read_json(d / "config.json", rebuild(name)) for name, d in runs.items()}
+
+# %%
+window = 5 if SCALE == "tiny" else 100
+fig, axes = plt.subplots(1, len(logs), figsize=(4.2 * len(logs), 3.2), squeeze=False, sharey=True)
+for ax, (name, log) in zip(axes[0], logs.items()):
+    ax.plot(log["step"], log["loss"], lw=0.4, alpha=0.35, color="tab:blue", label="per step")
+    ax.plot(log["step"], log["loss"].rolling(window, min_periods=1).mean(), color="tab:blue",
+            label=f"mean of {window}")
+    ax.set_yscale("log")
+    lr = configs[name]["config"]["lr"]
+    ax.set_title(f"{name}  (lr {lr:g}, {summaries[name]['steps']} steps)")
+    ax.set_xlabel("training step")
+axes[0][0].set_ylabel("loss")
+axes[0][0].legend(frameon=False)
+fig.tight_layout()
+paper.save_figure(fig, "fig_training_curves")
+
+# %%
+rows = []
+for name, s in summaries.items():
+    log = logs[name]
+    tail = log["loss"].tail(window)
+    rows.append({"body": name, "lr": configs[name]["config"]["lr"], "iou": configs[name]["config"]["iou"],
+                 "steps": s["steps"], "stop": s["stop"], "final mean loss": tail.mean(),
+                 "train wall (min)": s["train_wall_s"] / 60, "it/s": s["it_per_s"]})
+table = pd.DataFrame(rows)
+paper.save_table(table, "table_training_runs")
+table
