@@ -171,6 +171,8 @@ class _Progress:
     best_genome_id: list  # per generation, index into genomes
     genomes: list  # distinct best genomes, (num_params,) float32 each
     elapsed_s: float  # wall time of all sessions so far
+    known_distance: np.ndarray | None = None  # (P,) distance of the elites carried over, NaN else
+    known_diverged: np.ndarray | None = None  # (P,) their divergence flags
 
 
 def _genome_id(p: _Progress, genome: np.ndarray) -> int:
@@ -194,7 +196,9 @@ def _save_checkpoint(out: Path, p: _Progress, shape, num_params: int):
         best_morphology=np.asarray(p.best_morphology, dtype=np.uint8).reshape(-1, *shape),
         best_genome_id=np.asarray(p.best_genome_id, dtype=np.int64),
         genomes=np.asarray(p.genomes, dtype=np.float32).reshape(-1, num_params),
-        elapsed_s=np.float64(p.elapsed_s))
+        elapsed_s=np.float64(p.elapsed_s),
+        known_distance=_known(p.known_distance, len(s.population), np.nan),
+        known_diverged=_known(p.known_diverged, len(s.population), False))
     provenance.atomic_write_bytes(out / "checkpoint.npz", data)
 
 
@@ -207,7 +211,12 @@ def _load_checkpoint(out: Path) -> _Progress:
                      best_fitness=list(z["best_fitness"]), best_distance=list(z["best_distance"]),
                      best_morphology=list(z["best_morphology"]),
                      best_genome_id=[int(i) for i in z["best_genome_id"]],
-                     genomes=list(z["genomes"]), elapsed_s=float(z["elapsed_s"]))
+                     genomes=list(z["genomes"]), elapsed_s=float(z["elapsed_s"]),
+                     known_distance=z.get("known_distance"), known_diverged=z.get("known_diverged"))
+
+
+def _known(values, n: int, fill):
+    return np.full(n, fill) if values is None else np.asarray(values)
 
 
 def _write_views(out: Path, p: _Progress, gcfg: growth.GrowthConfig):
@@ -272,12 +281,13 @@ def _stats_row(gen: int, ev: Evaluation, bodies: np.ndarray, best_so_far: float,
 
 
 def evaluate_population(bodies: np.ndarray, known: np.ndarray, backend,
-                        empty_fitness: float | None = None) -> tuple[Evaluation, int, int]:
+                        empty_fitness: float | None = None, known_distance=None,
+                        known_diverged=None) -> tuple[Evaluation, int, int]:
     """Fitness of every body; bodies with known fitness (elites) and duplicates are not re-run.
 
     Returns the evaluation, the number of bodies actually evaluated and the number of
-    distinct bodies. Elites keep the fitness they were given; their distance and divergence
-    are then taken from an identical evaluated body if there is one, else left at 0/False.
+    distinct bodies. Elites keep the fitness (and, if given, the distance and divergence)
+    they were evaluated with in the previous generation.
     ``empty_fitness``, if given, replaces the fitness of bodies without voxels.
     """
     n = len(bodies)
@@ -297,6 +307,10 @@ def evaluate_population(bodies: np.ndarray, known: np.ndarray, backend,
     out.fitness[has], out.distance[has], out.diverged[has] = ev.fitness[s[has]], ev.distance[s[has]], ev.diverged[s[has]]
     elite = ~np.isnan(known)
     out.fitness[elite] = known[elite]
+    if known_distance is not None:
+        out.distance[elite] = np.nan_to_num(np.asarray(known_distance, dtype=np.float64)[elite])
+    if known_diverged is not None:
+        out.diverged[elite] = np.asarray(known_diverged, dtype=bool)[elite]
     if empty_fitness is not None:
         out.fitness[~flat.any(axis=1) & ~elite] = empty_fitness
     return out, len(reps), len(first)
@@ -364,7 +378,11 @@ def run(config: EvolutionConfig, seed: int, out, *, backend=None, progress: bool
             bodies = growth.grow(genomes, gcfg, threads=1).morphology
             t1 = time.perf_counter()
             known = p.state.fitness if not config.reevaluate_elites else np.full(len(genomes), np.nan)
-            ev, n_eval, n_unique = evaluate_population(bodies, known, backend, config.empty_fitness)
+            reuse = not config.reevaluate_elites
+            ev, n_eval, n_unique = evaluate_population(
+                bodies, known, backend, config.empty_fitness,
+                known_distance=p.known_distance if reuse else None,
+                known_diverged=p.known_diverged if reuse else None)
             t2 = time.perf_counter()
             gen = p.state.generation
             b = int(ga.ranking(ev.fitness)[0])
@@ -374,6 +392,11 @@ def run(config: EvolutionConfig, seed: int, out, *, backend=None, progress: bool
             p.best_morphology.append(bodies[b])
             p.best_genome_id.append(_genome_id(p, genomes[b]))
             p.state = ga.tell(p.state, params, ev.fitness)
+            carried = p.state.parents[p.state.elite]  # elites' indices in the evaluated generation
+            p.known_distance = np.full(len(genomes), np.nan)
+            p.known_distance[p.state.elite] = ev.distance[carried]
+            p.known_diverged = np.zeros(len(genomes), dtype=bool)
+            p.known_diverged[p.state.elite] = ev.diverged[carried]
             t3 = time.perf_counter()
             p.rows.append(_stats_row(gen, ev, bodies, best_so_far, n_eval, n_unique, t1 - t0, t2 - t1, t3 - t0))
             p.elapsed_s += t3 - t0

@@ -126,8 +126,10 @@ def test_elites_are_not_re_evaluated_and_reuse_changes_nothing(tmp_path):
     b = evolve.run(config.replace(reevaluate_elites=True), 2, tmp_path / "b", progress=False)
     ta, tb = pd.read_csv(a / "generations.csv"), pd.read_csv(b / "generations.csv")
     assert (ta["simulated"].iloc[1:] <= config.population - config.elitism).all()
-    cols = ["best", "mean", "median", "best_so_far"]
+    cols = ["best", "mean", "median", "best_so_far", "best_distance", "diverged"]
     pd.testing.assert_frame_equal(ta[cols], tb[cols])
+    # In 2D the fitness is the distance, also for an elite that was not re-simulated.
+    np.testing.assert_array_equal(ta["best_distance"], ta["best"])
 
 
 class _Counting(backends.LocalBackend):
