@@ -22,8 +22,8 @@ data/morphologies/walker.vxa: reference/voxelyze/voxelyze_3d_calibration.json
 # evolve`; each run's best robot is then simulated with its trajectory recorded. The scale is
 # far below the paper's (data/MANIFEST.md says what was run and how long it took).
 EVO := data/evolution
-EVO_2D := $(EVO)/demo_2d_ff_p50_g30_s0 $(foreach s,0 1 2,$(foreach n,ff lstm,$(EVO)/2d_$(n)_p30_g20_s$(s)))
-EVO_3D := $(foreach s,0 1,$(foreach n,ff lstm,$(EVO)/3d_$(n)_p12_g8_s$(s)))
+EVO_2D := $(EVO)/demo_2d_ff_p50_g30_s0 $(foreach s,0 1 2 3,$(foreach n,ff lstm,$(EVO)/2d_$(n)_p30_g20_s$(s)))
+EVO_3D := $(foreach s,0 1 2,$(foreach n,ff lstm,$(EVO)/3d_$(n)_p12_g8_s$(s)))
 
 .PHONY: evolution-2d evolution-3d
 evolution-2d: $(addsuffix /best_trajectory.npz,$(EVO_2D))

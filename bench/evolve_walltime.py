@@ -45,7 +45,9 @@ def main(argv=None):
         out = Path(args.workdir) / f"{dim}d_{args.network}"
         shutil.rmtree(out, ignore_errors=True)
         load0 = os.getloadavg()[0]
+        c0 = time.process_time()
         evolve.run(config, 0, out, progress=False)
+        cpu_per_gen = (time.process_time() - c0) / args.generations
         t = pd.read_csv(out / "generations.csv")
         per_gen = float(t["wall_s"].mean())
         total_h = per_gen * paper.generations / 3600
@@ -55,6 +57,9 @@ def main(argv=None):
               f"{t['mean_voxels'].mean():.0f} voxels on average)")
         print(f"    extrapolated to {paper.generations} generations: {total_h:.1f} h "
               f"(load average {load0:.1f} -> {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs)")
+        print(f"    CPU time {cpu_per_gen:.1f} s per generation (all threads), i.e. "
+              f"{cpu_per_gen * paper.generations / 3600:.1f} CPU-hours for the run: on an idle machine "
+              f"the wall time lies between that and half of it (one or both cores busy)")
 
 
 if __name__ == "__main__":

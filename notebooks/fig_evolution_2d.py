@@ -146,6 +146,10 @@ for ax, r in zip(axes[:, 0], with_traj):
     with np.load(r.path / "best_trajectory.npz") as z:
         t_, pos, mat, dist = z["t"], z["pos"], z["material"], float(z["distance"])
         settle = float(z["settle_time"])
+    if len(mat) == 0:
+        ax.text(0.5, 0.5, f"{r.path.name}: empty body", ha="center", va="center", transform=ax.transAxes)
+        ax.set_axis_off()
+        continue
     frames = np.linspace(np.searchsorted(t_, settle), len(t_) - 1, 5).astype(int)
     render.locomotion_snapshots(ax, pos, mat, frames=frames, view="top", spacing=np.ptp(pos[0, :, 0]) + 3,
                                 title=f"{r.path.name}: distance {dist:.2f} voxel lengths in "

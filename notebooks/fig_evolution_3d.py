@@ -126,6 +126,10 @@ for i, r in enumerate(shown):
     ax = fig.add_subplot(len(shown), 3, 3 * i + 1, projection="3d")
     render.voxels(ax, body, title=r.path.name)
     ax = fig.add_subplot(len(shown), 3, (3 * i + 2, 3 * i + 3))
+    if len(mat) == 0:  # evolution settled on the empty body (fitness 0 beats a negative one)
+        ax.text(0.5, 0.5, "empty body: fitness 0", ha="center", va="center", transform=ax.transAxes)
+        ax.set_axis_off()
+        continue
     frames = np.linspace(np.searchsorted(t_, settle), len(t_) - 1, 5).astype(int)
     render.locomotion_snapshots(ax, pos, mat, frames=frames, view="side", spacing=np.ptp(pos[0, :, 0]) + 3,
                                 size=8, title=f"distance {dist:.2f} voxel lengths, {len(mat)} voxels")

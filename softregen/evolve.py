@@ -472,15 +472,18 @@ def simulate_trajectory(body: np.ndarray, dim: int, *, record_every: int = 250,
     """Simulate one grown body at the paper's settings, recording its voxels' positions.
 
     Returns ``t`` (F,) s, ``pos`` (F, voxels, 3) in voxel lengths, ``material`` (voxels,) in
-    the raster order of ``body``'s non-empty voxels, and the run's distance and fitness.
+    the raster order of ``body``'s non-empty voxels, and the run's distance and fitness. An
+    empty body is not simulated: one frame with no voxels, distance and fitness 0.
     """
     from .sim import SimConfig, simulate
 
     body = np.asarray(body, dtype=np.uint8)
     base = SimConfig.paper_3d if dim == 3 else SimConfig.paper_2d
     config = base(record_every=record_every, settle_early=settle_early, **sim_overrides)
-    if not body.any():
-        raise ValueError("the body is empty: there is nothing to simulate")
+    if not body.any():  # nothing to simulate: one frame of no voxels, distance 0
+        return {"t": np.zeros(1), "pos": np.zeros((1, 0, 3), np.float32), "material": np.zeros(0, np.uint8),
+                "morphology": body, "distance": 0.0, "fitness": 0.0, "diverged": False,
+                "settle_time": config.settle_time}
     res = simulate([body], config)
     traj = res.trajectory[0]
     return {"t": np.asarray(traj["t"]), "pos": np.asarray(traj["pos"], dtype=np.float32),
