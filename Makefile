@@ -21,11 +21,12 @@ all: figures tables
 
 venv: $(STAMP)
 
-# torch==2.13.0 is the CPU build (a plain `torch` would pull a multi-GB CUDA build).
+# torch==2.13.0 is the CPU build (a plain `torch` would pull a multi-GB CUDA build). The ray
+# extra is installed too, so that the test comparing Ray and local evaluation runs.
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e ".[test]"
+	$(PY) -m pip install --quiet -e ".[test,ray]"
 	touch $@
 
 figures: $(call nb_out,$(FIG_NOTEBOOKS))
