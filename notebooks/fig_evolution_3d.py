@@ -58,6 +58,8 @@ else:
         raise paper.CacheError(f"no 3D evolution runs under {root}; rebuild them with: {REBUILD}")
 
 runs = [evolve.load_run(p) for p in run_paths]
+# Only finished runs enter the figure (a run still going would cut every curve short).
+runs = [r for r in runs if len(r.generations) == r.config.generations] or runs
 pd.DataFrame([{"run": r.path.name, "network": r.config.network, "seed": r.seed,
                "population": r.config.population, "generations done": len(r.generations),
                "of": r.config.generations, "best fitness": r.generations["best_so_far"].iloc[-1],

@@ -255,7 +255,7 @@ def prune_unattached(bodies: np.ndarray) -> np.ndarray:
 
 
 # Individuals grown together in one batch of tensor ops. The whole population is split into
-# chunks of this size only so that each chunk's activations stay in the CPU cache (about 3x
+# chunks of this size only so that each chunk's activations stay in the CPU cache (1.5-5x
 # faster than one population-wide batch on the 2-core development machine).
 CHUNK = 64
 
