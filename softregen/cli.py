@@ -367,9 +367,55 @@ def _regrow_all(args, model, payload):
     return 0
 
 
+# --- regen-evolve (evolutionary regeneration, paper section 4.1, Table 1) --------------------
+
+def _add_regen_evolve(sub):
+    p = sub.add_parser("regen-evolve", help="evolve a second growth NCA that regrows a damaged body (Table 1)")
+    p.add_argument("target", metavar="TARGET", help="7x7x7 .vxa/.npy morphology or FILE.json#ROBOT_ID")
+    p.add_argument("--out", required=True, metavar="DIR", help="run folder (resumes if it holds a checkpoint)")
+    p.add_argument("--network", choices=("ff", "lstm"), default="ff")
+    p.add_argument("--damage", default="left", help="side removed before regrowth (default left, as the paper)")
+    p.add_argument("--population", type=int, default=1000, help="default 1000 (paper)")
+    p.add_argument("--generations", type=int, default=1000, help="default 1000 (paper)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--largest-component", action="store_true", help="use the target's largest piece")
+    p.add_argument("--tiny", action="store_true", help="toy settings (tests, SCALE=tiny notebooks)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_regen_evolve)
+
+
+def _cmd_regen_evolve(args):
+    from . import morphology, regen_evolve
+
+    m = morphology.load(args.target)
+    if args.largest_component:
+        m = morphology.largest_component(m)
+    if m.shape != (7, 7, 7):
+        raise UserError(f"{args.target}: the regeneration NCA regrows 7x7x7 bodies, got shape {m.shape}")
+    try:
+        if args.tiny:
+            cfg = regen_evolve.RegenEvolutionConfig.tiny(args.network, damage=args.damage)
+        else:
+            t = max(1, round(0.2 * args.population))
+            cfg = regen_evolve.RegenEvolutionConfig.paper(
+                args.network, damage=args.damage, population=args.population,
+                generations=args.generations, truncation=t, elitism=min(t, args.population - 1))
+        task = regen_evolve.start_from_body(m, cfg.damage)
+        out = regen_evolve.run(cfg, task, args.seed, args.out, progress=not args.quiet,
+                               target_name=str(args.target))
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    res = regen_evolve.load_result(out)
+    print(json.dumps({"out": str(out), "best_matches": float(res["best_matches"]),
+                      "grid_cells": int(res["grid_cells"]),
+                      "similarity": float(res["best_matches"]) / int(res["grid_cells"])}))
+    return 0
+
+
 # --- registry -----------------------------------------------------------------------------
 
-SUBCOMMANDS = [_add_info, _add_convert, _add_evolve, _add_grow, _add_train_regen, _add_regrow]
+SUBCOMMANDS = [_add_info, _add_convert, _add_evolve, _add_grow, _add_train_regen, _add_regrow,
+               _add_regen_evolve]
 
 
 def build_parser() -> argparse.ArgumentParser:

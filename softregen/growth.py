@@ -275,7 +275,7 @@ def _torch_threads(n: int | None):
 
 @torch.no_grad()
 def grow(genomes, config: GrowthConfig, *, history: bool = False, chunk: int = CHUNK,
-         threads: int | None = None) -> Development:
+         threads: int | None = None, start=None) -> Development:
     """Grow every genome of a (P, num_params) batch for ``config.steps`` steps.
 
     Returns the final bodies as (P, Z, Y, X) uint8 morphologies; with ``history=True`` also
@@ -285,12 +285,18 @@ def grow(genomes, config: GrowthConfig, *, history: bool = False, chunk: int = C
     ``threads`` sets torch's thread count for the call (default: torch's setting, but one
     thread for a batch smaller than one chunk, whose ops are too small to share: on a busy
     machine, waiting for a second thread costs far more than it saves).
+
+    ``start`` replaces the single-cell seed by a given body, ``(types, alpha)`` of the body
+    region's shape, for every genome: regrowth of a damaged body (paper section 4.1). An LSTM's
+    memory then starts at ``lstm_init`` in the cells with alpha > 0 and at zero elsewhere.
     """
     g = _as_genome_batch(genomes, config)
+    if start is not None:
+        start = _as_start(start, config)
     if threads is None and len(g) < chunk:
         threads = 1
     with _torch_threads(threads):
-        parts = [_grow_batch(g[i:i + chunk], config, history) for i in range(0, max(len(g), 1), chunk)]
+        parts = [_grow_batch(g[i:i + chunk], config, history, start) for i in range(0, max(len(g), 1), chunk)]
     body = np.concatenate([q[0] for q in parts])
     if config.prune_unattached:
         body = prune_unattached(body)
@@ -315,7 +321,25 @@ def _alive(state: torch.Tensor, config: GrowthConfig, cells_padded: int) -> torc
     return a[(slice(None),) + (slice(m, m + s),) * d].reshape(state.shape[0], -1) > config.alive_threshold
 
 
-def _grow_batch(g: torch.Tensor, config: GrowthConfig, history: bool):
+def _as_start(start, config: GrowthConfig) -> tuple[torch.Tensor, torch.Tensor]:
+    """Validate a ``(types, alpha)`` start state and flatten it in the body region's order."""
+    try:
+        types, alpha = start
+    except (TypeError, ValueError):
+        raise ValueError("start must be a (types, alpha) pair of arrays") from None
+    types, alpha = np.asarray(types), np.asarray(alpha, dtype=np.float32)
+    shape = config.body_shape
+    if types.shape != shape or alpha.shape != shape:
+        raise ValueError(f"start types and alpha must both have the body shape {shape}, "
+                         f"got {types.shape} and {alpha.shape}")
+    if not np.issubdtype(types.dtype, np.integer) or types.min() < 0 or types.max() >= NUM_CELL_TYPES:
+        raise ValueError(f"start types must be integer cell type ids 0-{NUM_CELL_TYPES - 1}")
+    if not np.isfinite(alpha).all():
+        raise ValueError("start alpha holds non-finite values")
+    return (torch.as_tensor(types.reshape(-1).astype(np.float32)), torch.as_tensor(alpha.reshape(-1)))
+
+
+def _grow_batch(g: torch.Tensor, config: GrowthConfig, history: bool, start=None):
     """Develop one batch of genomes: every step is a gather and a few batched matrix products."""
     params = _prepare(unflatten(g, config), config)
     p, k = g.shape[0], 3 ** config.dim
@@ -325,11 +349,18 @@ def _grow_batch(g: torch.Tensor, config: GrowthConfig, history: bool):
 
     state = torch.zeros((p, 2 * cells_padded + 1), dtype=torch.float32)  # types, alphas, 1
     state[:, -1] = 1.0
-    state[:, centre] = float(SOFT)
-    state[:, cells_padded + centre] = 1.0
+    if start is None:
+        state[:, centre] = float(SOFT)
+        state[:, cells_padded + centre] = 1.0
+    else:
+        state[:, region] = start[0]
+        state[:, cells_padded + region] = start[1]
     if config.network == "lstm":
         h = torch.full((p, n, config.hidden), config.lstm_init)
         c = torch.full((p, n, config.hidden), config.lstm_init)
+        if start is not None:  # memory reset to zero where the body was removed
+            h[:, start[1] <= 0] = 0.0
+            c[:, start[1] <= 0] = 0.0
     full_idx = idx.reshape(1, -1).expand(p, -1)
     hist_t, hist_a = [], []
 

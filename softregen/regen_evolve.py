@@ -1,0 +1,242 @@
+"""Evolutionary regeneration: a second growth NCA evolved to regrow a damaged body (paper
+section 4.1, Table 1 and Fig. 5).
+
+The paper first tried to make its robots regenerate with evolution alone. A body is damaged
+by removing one side ("left": the cells' types become empty and their alpha 0; an LSTM's
+memory there is reset to zero). A *second* growth NCA, of the same architecture as the
+evolved growth NCAs (``softregen.growth``), then runs 10 development steps starting from the
+damaged body instead of from the seed. Its fitness is the number of cells of the 9x9x9 growth
+grid whose type matches the original body (729 at most; the grid's one-cell border is never
+updated and always matches). The GA is the paper's (``softregen.ga``): population 1000,
+1000 generations, parents from the top 20 %.
+
+When the target was grown by a known genome, the damaged start keeps the alphas that growth
+left in the surviving cells (``start_from_growth``); for any other body every voxel starts
+with alpha 1 (``start_from_body``).
+
+A run checkpoints atomically every ``checkpoint_every`` generations and, killed and started
+again with the same folder, ends exactly as an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+
+import numpy as np
+
+from . import damage, ga, growth, morphology, provenance
+
+
+@dataclass(frozen=True)
+class RegenEvolutionConfig:
+    """One evolutionary-regeneration experiment; presets ``paper`` and ``tiny``."""
+
+    network: str = "ff"  # the regeneration NCA's update network: "ff" or "lstm"
+    population: int = 1000  # individuals per generation (paper: 1000)
+    generations: int = 1000  # generations (paper: 1000)
+    truncation: int = 200  # parents are the top T (paper: top 20 %)
+    elitism: int = 200  # the top M pass on unchanged (as in the 3D locomotion GA)
+    sigma: float = 0.1  # mutation strength (the authors' 3D GA)
+    init_scale: float = 0.1  # initial weights N(0, 1) * init_scale
+    steps: int = 10  # development steps of the regrowth (paper: 10)
+    damage: str = "left"  # which side is removed (paper: left); any of damage.CUTS
+    checkpoint_every: int = 20  # generations between checkpoints (a checkpoint holds the population)
+
+    def __post_init__(self):
+        self.growth_config()  # validates network and steps
+        self.ga_params()
+        if self.damage not in damage.CUTS:
+            raise ValueError(f"unknown damage {self.damage!r}; choose one of {', '.join(damage.CUTS)}")
+        if self.generations < 0 or self.checkpoint_every < 1:
+            raise ValueError("generations must be >= 0 and checkpoint_every >= 1")
+
+    @classmethod
+    def paper(cls, network: str = "ff", **overrides) -> "RegenEvolutionConfig":
+        return cls(network=network, **overrides)
+
+    @classmethod
+    def tiny(cls, network: str = "ff", **overrides) -> "RegenEvolutionConfig":
+        """A few seconds' run for tests and SCALE=tiny notebooks."""
+        kw = dict(population=16, generations=5, truncation=4, elitism=2, checkpoint_every=2)
+        kw.update(overrides)
+        return cls(network=network, **kw)
+
+    def ga_params(self) -> ga.GAParams:
+        return ga.GAParams(population=self.population, truncation=self.truncation,
+                           elitism=self.elitism, sigma=self.sigma, init_scale=self.init_scale)
+
+    def growth_config(self) -> growth.GrowthConfig:
+        return replace(growth.GrowthConfig.paper(3, self.network), steps=self.steps, prune_unattached=False)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "RegenEvolutionConfig":
+        unknown = set(d) - {f.name for f in fields(cls)}
+        if unknown:
+            raise ValueError(f"unknown RegenEvolutionConfig fields {sorted(unknown)}")
+        return cls(**d)
+
+
+@dataclass(frozen=True)
+class RegenTask:
+    """What to regrow: the original body, and the damaged state regrowth starts from."""
+
+    target: np.ndarray  # (7, 7, 7) uint8: the original morphology
+    start_types: np.ndarray  # (7, 7, 7) uint8: the damaged body
+    start_alpha: np.ndarray  # (7, 7, 7) float32: its alphas (0 in the removed cells)
+
+    @property
+    def grid_cells(self) -> int:
+        """Cells of the whole growth grid (9^3 = 729 for a 7^3 body with its border)."""
+        return int(np.prod([s + 2 for s in self.target.shape]))
+
+
+def start_from_body(target, kind: str = "left") -> RegenTask:
+    """Damage a body given only as a morphology: every surviving voxel starts with alpha 1."""
+    target = morphology.validate(target, name="target")
+    mask = damage.cut_mask(target.shape, kind)
+    types = damage.apply(target, mask)
+    return RegenTask(target, types, (types > 0).astype(np.float32))
+
+
+def start_from_growth(genome, gcfg: growth.GrowthConfig, kind: str = "left") -> RegenTask:
+    """Grow ``genome`` and damage the result, keeping the alphas growth left in surviving cells."""
+    dev = growth.grow_one(genome, gcfg, history=True)
+    target = dev.morphology[0]
+    mask = damage.cut_mask(target.shape, kind)
+    alpha = np.where(mask, 0.0, dev.alpha[0, -1]).astype(np.float32)
+    types = damage.apply(dev.types[0, -1], mask)
+    return RegenTask(target, types, alpha)
+
+
+def regrow(genomes, config: RegenEvolutionConfig, task: RegenTask) -> np.ndarray:
+    """(P, 7, 7, 7) bodies regrown by each regeneration genome from the task's damaged start."""
+    return growth.grow(genomes, config.growth_config(), threads=1,
+                       start=(task.start_types, task.start_alpha)).morphology
+
+
+def matches(bodies: np.ndarray, task: RegenTask) -> np.ndarray:
+    """Fitness: cells of the whole growth grid whose type matches the target (max 729)."""
+    border = task.grid_cells - task.target.size  # never updated, empty in both
+    flat = bodies.reshape(len(bodies), -1)
+    return border + (flat == task.target.reshape(1, -1)).sum(axis=1)
+
+
+# --- a run ------------------------------------------------------------------------------------
+
+def _checkpoint(out: Path, state: ga.GAState, rows: list, best: np.ndarray, elapsed: float):
+    provenance.atomic_write_bytes(out / "checkpoint.npz", _npz(
+        generation=np.int64(state.generation), population=state.population, fitness=state.fitness,
+        parents=state.parents, elite=state.elite, seed=np.int64(state.seed),
+        rows=np.array(json.dumps(rows)), best=best, elapsed=np.float64(elapsed)))
+
+
+def _npz(**arrays) -> bytes:
+    import io
+
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    return buf.getvalue()
+
+
+def _restore(out: Path) -> tuple[ga.GAState, list, np.ndarray, float]:
+    with np.load(out / "checkpoint.npz") as z:
+        state = ga.GAState(generation=int(z["generation"]), population=z["population"],
+                           fitness=z["fitness"], parents=z["parents"], elite=z["elite"],
+                           seed=int(z["seed"]))
+        return state, json.loads(str(z["rows"])), z["best"], float(z["elapsed"])
+
+
+def run(config: RegenEvolutionConfig, task: RegenTask, seed: int, out, *, progress: bool = True,
+        stop_after: int | None = None, target_name: str = "") -> Path:
+    """Evolve a regeneration NCA for ``task`` in folder ``out`` (or continue one there).
+
+    Writes ``config.json`` (config, seed, task), ``generations.csv`` (best, mean, quantiles
+    of the matched cells), ``result.npz`` (best genome, its regrown body, the task),
+    ``provenance.json``. ``stop_after`` ends the session after that many generations, as a
+    kill would. The checkpoint (the whole population) is removed once the run is complete.
+    """
+    import pandas as pd
+    from tqdm.auto import tqdm
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    header = {"config": asdict(config), "seed": int(seed), "target_name": target_name,
+              "target_layers": morphology.to_layers(task.target),
+              "start_layers": morphology.to_layers(task.start_types),
+              "start_alpha": task.start_alpha.round(6).tolist()}
+    if (out / "config.json").exists():
+        old = json.loads((out / "config.json").read_text())
+        if {k: old.get(k) for k in header} != json.loads(json.dumps(header)):
+            raise ValueError(f"{out} holds a different regeneration run; use another --out folder")
+    else:
+        provenance.atomic_write_json(out / "config.json", header)
+    prov_path = out / "provenance.json"
+    prov = json.loads(prov_path.read_text()) if prov_path.exists() else provenance.record(config, seed)
+    if prov.get("status") == "complete":
+        return out
+
+    gcfg, params = config.growth_config(), config.ga_params()
+    if (out / "checkpoint.npz").exists():
+        state, rows, best, elapsed = _restore(out)
+    else:
+        state, rows, elapsed = ga.init(params, gcfg.num_params, seed), [], 0.0
+        best = np.zeros(gcfg.num_params, np.float32)  # best-ever genome (rows hold its fitness)
+    t_session, done = time.perf_counter(), 0
+    bar = tqdm(total=config.generations, initial=state.generation, disable=not progress, unit="gen",
+               desc=f"regen-evolve {target_name or ''} {config.network} seed {seed}")
+    while state.generation < config.generations and (stop_after is None or done < stop_after):
+        t0 = time.perf_counter()
+        genomes = ga.ask(state)
+        bodies = regrow(genomes, config, task)
+        fit = matches(bodies, task).astype(np.float64)
+        b = int(ga.ranking(fit)[0])
+        q = np.quantile(fit, [0.25, 0.5, 0.75])
+        rows.append({"generation": state.generation, "best": fit[b], "mean": float(fit.mean()),
+                     "q25": q[0], "median": q[1], "q75": q[2],
+                     "best_similarity": fit[b] / task.grid_cells})
+        if fit[b] > max((r["best"] for r in rows[:-1]), default=-np.inf):
+            best = genomes[b].copy()
+        state = ga.tell(state, params, fit)
+        elapsed += time.perf_counter() - t0
+        done += 1
+        bar.update(1)
+        bar.set_postfix(best=f"{fit[b]:.0f}/{task.grid_cells}")
+        if state.generation % config.checkpoint_every == 0 or state.generation == config.generations:
+            _checkpoint(out, state, rows, best, elapsed)
+    bar.close()
+    # Only a checkpointed generation counts: a stopped session resumes from the last one.
+    if state.generation < config.generations:
+        prov["status"] = "stopped"
+    else:
+        pd.DataFrame(rows).to_csv(out / "generations.csv.tmp", index=False)
+        (out / "generations.csv.tmp").replace(out / "generations.csv")
+        provenance.atomic_write_bytes(out / "result.npz", _npz(
+            genome=best, regrown=regrow(best[None], config, task)[0], target=task.target,
+            start_types=task.start_types, start_alpha=task.start_alpha,
+            best_matches=np.float64(max(r["best"] for r in rows)), grid_cells=np.int64(task.grid_cells)))
+        (out / "checkpoint.npz").unlink(missing_ok=True)
+        prov["status"] = "complete"
+    prov.setdefault("sessions", []).append({"code_version": provenance.code_version(),
+                                            "wall_s": round(time.perf_counter() - t_session, 3),
+                                            "generations_done": done})
+    prov["wall_s"] = round(sum(s["wall_s"] for s in prov["sessions"]), 3)
+    prov["generation_s_total"] = round(elapsed, 3)
+    provenance.atomic_write_json(prov_path, prov)
+    return out
+
+
+def load_result(path) -> dict:
+    """The finished run's best genome, regrown body, task and per-generation table."""
+    import pandas as pd
+
+    path = Path(path)
+    if not (path / "result.npz").exists():
+        raise FileNotFoundError(f"{path} holds no finished evolutionary-regeneration run (no result.npz)")
+    with np.load(path / "result.npz") as z:
+        res = {k: z[k] for k in z.files}
+    res["generations"] = pd.read_csv(path / "generations.csv")
+    res["config"] = json.loads((path / "config.json").read_text())
+    return res

@@ -1,0 +1,88 @@
+import numpy as np
+import pandas as pd
+import pytest
+
+from softregen import damage, growth, morphology, regen_evolve
+from softregen.materials import SOFT
+
+from conftest import reference_robots
+
+
+@pytest.fixture(scope="module")
+def body():
+    r = reference_robots("3d")[10]
+    return morphology.largest_component(morphology.from_layers(r["layers"], r["shape_zyx"]))
+
+
+def test_an_explicit_seed_start_grows_exactly_like_the_default_seed():
+    cfg = growth.GrowthConfig.paper(3, "ff")
+    g = growth.random_genomes(5, cfg, np.random.default_rng(0))
+    types = np.zeros(cfg.body_shape, np.uint8)
+    alpha = np.zeros(cfg.body_shape, np.float32)
+    types[3, 3, 3], alpha[3, 3, 3] = SOFT, 1.0
+    a = growth.grow(g, cfg, history=True)
+    b = growth.grow(g, cfg, history=True, start=(types, alpha))
+    assert np.array_equal(a.morphology, b.morphology) and np.array_equal(a.alpha, b.alpha)
+
+
+def test_bad_start_states_are_rejected():
+    cfg = growth.GrowthConfig.paper(3, "ff")
+    g = growth.random_genomes(1, cfg, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="body shape"):
+        growth.grow(g, cfg, start=(np.zeros((9, 9, 9), np.uint8), np.zeros((9, 9, 9))))
+    with pytest.raises(ValueError, match="cell type ids"):
+        growth.grow(g, cfg, start=(np.full((7, 7, 7), 6), np.zeros((7, 7, 7))))
+
+
+def test_damaged_start_and_fitness_count_the_whole_grid(body):
+    task = regen_evolve.start_from_body(body, "left")
+    assert task.grid_cells == 729
+    assert not task.start_types[:, :, :3].any() and not task.start_alpha[:, :, :3].any()
+    assert np.array_equal(task.start_types[:, :, 3:], body[:, :, 3:])
+    # The original body scores the maximum, the damaged one loses exactly the removed voxels.
+    assert regen_evolve.matches(body[None], task)[0] == 729
+    lost = np.count_nonzero(body[damage.cut_mask(body.shape, "left")])
+    assert regen_evolve.matches(task.start_types[None], task)[0] == 729 - lost
+
+
+def test_start_from_growth_keeps_growth_alphas_outside_the_cut():
+    gcfg = growth.GrowthConfig.paper(3, "ff")
+    genome = growth.random_genomes(1, gcfg, np.random.default_rng(3))[0]
+    task = regen_evolve.start_from_growth(genome, gcfg, "top")
+    dev = growth.grow_one(genome, gcfg)
+    keep = ~damage.cut_mask(task.target.shape, "top")
+    assert np.allclose(task.start_alpha[keep], dev.alpha[0, -1][keep])
+    assert not task.start_alpha[~keep].any()
+
+
+@pytest.mark.parametrize("network", ["ff", "lstm"])
+def test_regeneration_run_is_seeded_and_resumes_to_the_same_result(body, tmp_path, network):
+    cfg = regen_evolve.RegenEvolutionConfig.tiny(network)
+    task = regen_evolve.start_from_body(body, "left")
+    a = regen_evolve.run(cfg, task, 7, tmp_path / "a", progress=False)
+    b = tmp_path / "b"
+    regen_evolve.run(cfg, task, 7, b, progress=False, stop_after=3)  # "killed" after 3 generations
+    assert not (b / "result.npz").exists()
+    regen_evolve.run(cfg, task, 7, b, progress=False)
+    ra, rb = regen_evolve.load_result(a), regen_evolve.load_result(b)
+    assert np.array_equal(ra["genome"], rb["genome"]) and np.array_equal(ra["regrown"], rb["regrown"])
+    pd.testing.assert_frame_equal(ra["generations"], rb["generations"])
+    assert not (b / "checkpoint.npz").exists()
+    gens = ra["generations"]
+    assert len(gens) == cfg.generations and (gens["best"] >= gens["mean"]).all()
+    # Elitism: the best never gets worse.
+    assert (np.diff(gens["best"].to_numpy()) >= 0).all()
+    assert ra["best_matches"] == regen_evolve.matches(ra["regrown"][None], task)[0]
+
+
+def test_a_folder_holding_another_run_is_refused(body, tmp_path):
+    cfg = regen_evolve.RegenEvolutionConfig.tiny()
+    task = regen_evolve.start_from_body(body, "left")
+    regen_evolve.run(cfg, task, 1, tmp_path, progress=False, stop_after=1)
+    with pytest.raises(ValueError, match="different regeneration run"):
+        regen_evolve.run(cfg, task, 2, tmp_path, progress=False)
+
+
+def test_unknown_damage_is_rejected():
+    with pytest.raises(ValueError, match="unknown damage"):
+        regen_evolve.RegenEvolutionConfig(damage="middle")
