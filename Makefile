@@ -39,6 +39,9 @@ build/notebooks/%.ipynb: notebooks/%.py $(LIB) tools/run_notebook.py $(STAMP)
 
 # --- data each notebook reads (add a line per notebook) ----------------------------------
 build/notebooks/fig_cell_types.ipynb: data/morphologies/walker.vxa
+REGEN_EVOLVED := $(foreach b,walker-047 legged-025 legged-038,data/regen_evolved/$(b)/result.npz)
+build/notebooks/fig_evolved_regeneration.ipynb: $(REGEN_EVOLVED)
+build/notebooks/table_evolved_regeneration.ipynb: $(REGEN_EVOLVED) $(REGEN_EVOLVED:result.npz=locomotion.json)
 build/notebooks/fig_evolution_2d.ipynb: $(wildcard data/evolution/*2d_*/generations.csv data/evolution/*2d_*/best_trajectory.npz)
 build/notebooks/fig_evolution_3d.ipynb: $(wildcard data/evolution/3d_*/generations.csv data/evolution/3d_*/best_trajectory.npz)
 build/notebooks/fig_training_curves.ipynb: $(wildcard data/regen/*/loss.csv data/regen/*/summary.json)

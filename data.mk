@@ -9,6 +9,7 @@ PY := $(VENV)/bin/python
 DATA_TARGETS := data/morphologies/walker.vxa
 DATA_TARGETS += evolution-2d evolution-3d
 DATA_TARGETS += $(foreach b,legged-038 legged-025 walker-047,data/regen/$(b)/eval.json)
+DATA_TARGETS += $(foreach b,legged-038 legged-025 walker-047,data/regen_evolved/$(b)/locomotion.json)
 
 .PHONY: all
 all: $(DATA_TARGETS)
@@ -67,3 +68,19 @@ $(REGEN)/walker-047/model.pt: $(BLOBS)
 $(REGEN)/%/eval.json: $(REGEN)/%/model.pt
 	$(SOFTREGEN) regrow $< --damage all --trials 8 --steps 200 --grow-steps 60 --stability-steps 1000 \
 	  --locomotion --out $@
+
+# --- evolutionary regeneration (paper section 4.1; Table 1, Fig. 5) -------------------------
+# A second growth NCA evolved to regrow each differentiable-regeneration target after its left
+# side is removed. Resumable: rerun the same command after an interruption. The paper ran
+# population 1000 for 1000 generations; REGEN_EVO_GENERATIONS is what the cached runs got.
+REGEN_EVO := data/regen_evolved
+REGEN_EVO_GENERATIONS ?= 200
+REGEN_EVOLVE = $(SOFTREGEN) regen-evolve --largest-component --population 1000 \
+  --generations $(REGEN_EVO_GENERATIONS) --seed 0 --quiet --locomotion
+
+$(REGEN_EVO)/legged-038/locomotion.json: $(LEGGED)
+	$(REGEN_EVOLVE) "$<#3d-legged-11-038" --out $(@D)
+$(REGEN_EVO)/legged-025/locomotion.json: $(LEGGED)
+	$(REGEN_EVOLVE) "$<#3d-legged-11-025" --out $(@D)
+$(REGEN_EVO)/walker-047/locomotion.json: $(BLOBS)
+	$(REGEN_EVOLVE) "$<#3d-1-047" --out $(@D)

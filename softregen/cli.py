@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from . import __version__
 
@@ -282,6 +283,7 @@ def _add_regrow(sub):
     p.add_argument("--stability-steps", type=int, default=1000,
                    help="for --damage all: steps from the seed for the stability check (default 1000)")
     p.add_argument("--out", metavar="FILE", help="for --damage all: write the evaluation (curves, bodies) as JSON")
+    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     p.add_argument("--steps", type=int, default=200, help="regrowth steps after the damage (default 200)")
     p.add_argument("--grow-steps", type=int, default=60, help="growth steps from the seed (default 60)")
     p.add_argument("--seed", type=int, default=0)
@@ -292,8 +294,12 @@ def _add_regrow(sub):
 
 
 def _cmd_regrow(args):
+    import torch
+
     from . import metrics, train
     from .nca import load_model
+
+    torch.set_num_threads(max(1, args.threads))
 
     try:
         model, payload = load_model(args.model)
@@ -381,6 +387,9 @@ def _add_regen_evolve(sub):
     p.add_argument("--largest-component", action="store_true", help="use the target's largest piece")
     p.add_argument("--tiny", action="store_true", help="toy settings (tests, SCALE=tiny notebooks)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--locomotion", action="store_true",
+                   help="also simulate the original, damaged and regrown bodies (paper 3D settings) "
+                        "into DIR/locomotion.json")
     p.set_defaults(func=_cmd_regen_evolve)
 
 
@@ -406,9 +415,17 @@ def _cmd_regen_evolve(args):
     except ValueError as e:
         raise UserError(str(e)) from None
     res = regen_evolve.load_result(out)
-    print(json.dumps({"out": str(out), "best_matches": float(res["best_matches"]),
-                      "grid_cells": int(res["grid_cells"]),
-                      "similarity": float(res["best_matches"]) / int(res["grid_cells"])}))
+    row = {"out": str(out), "best_matches": float(res["best_matches"]), "grid_cells": int(res["grid_cells"]),
+           "similarity": float(res["best_matches"]) / int(res["grid_cells"])}
+    if args.locomotion:
+        from . import metrics, provenance
+        from .sim import SimConfig
+
+        cfg = SimConfig.paper_3d(sim_time=0.06, settle_time=0.01) if args.tiny else SimConfig.paper_3d()
+        loc = metrics.locomotion_recovery(res["target"], res["start_types"], res["regrown"], cfg)
+        provenance.atomic_write_json(Path(out) / "locomotion.json", provenance.record(cfg, None, **loc))
+        row.update(loc)
+    print(json.dumps(row))
     return 0
 
 
