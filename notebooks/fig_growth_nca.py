@@ -29,6 +29,8 @@ import torch
 from softregen import render, train
 from softregen.nca import load_model, seed_state, types
 
+torch.set_num_threads(1)  # the grids are tiny: one thread is fastest, and far faster on a busy machine
+
 if SCALE == "tiny":
     runs = {"tiny": train.tiny_run(paper.scratch_dir("regen_tiny"), steps=10)}
 else:
