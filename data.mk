@@ -74,7 +74,7 @@ $(REGEN)/%/eval.json: $(REGEN)/%/model.pt
 # side is removed. Resumable: rerun the same command after an interruption. The paper ran
 # population 1000 for 1000 generations; REGEN_EVO_GENERATIONS is what the cached runs got.
 REGEN_EVO := data/regen_evolved
-REGEN_EVO_GENERATIONS ?= 200
+REGEN_EVO_GENERATIONS ?= 100
 REGEN_EVOLVE = $(SOFTREGEN) regen-evolve --largest-component --population 1000 \
   --generations $(REGEN_EVO_GENERATIONS) --seed 0 --quiet --locomotion
 

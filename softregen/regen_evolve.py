@@ -141,6 +141,13 @@ def _npz(**arrays) -> bytes:
     return buf.getvalue()
 
 
+def _checkpointed_generation(out: Path) -> int:
+    if not (out / "checkpoint.npz").exists():
+        return 0
+    with np.load(out / "checkpoint.npz") as z:
+        return int(z["generation"])
+
+
 def _restore(out: Path) -> tuple[ga.GAState, list, np.ndarray, float]:
     with np.load(out / "checkpoint.npz") as z:
         state = ga.GAState(generation=int(z["generation"]), population=z["population"],
@@ -167,14 +174,25 @@ def run(config: RegenEvolutionConfig, task: RegenTask, seed: int, out, *, progre
               "target_layers": morphology.to_layers(task.target),
               "start_layers": morphology.to_layers(task.start_types),
               "start_alpha": task.start_alpha.round(6).tolist()}
-    if (out / "config.json").exists():
-        old = json.loads((out / "config.json").read_text())
-        if {k: old.get(k) for k in header} != json.loads(json.dumps(header)):
-            raise ValueError(f"{out} holds a different regeneration run; use another --out folder")
-    else:
-        provenance.atomic_write_json(out / "config.json", header)
     prov_path = out / "provenance.json"
     prov = json.loads(prov_path.read_text()) if prov_path.exists() else provenance.record(config, seed)
+    if (out / "config.json").exists():
+        old = json.loads((out / "config.json").read_text())
+        # The generation count alone may change while the run is unfinished: generation g's
+        # population depends only on the seed and earlier fitness, so a run cut short or
+        # extended from a checkpoint ends exactly as one started with that count.
+        new = json.loads(json.dumps(header))
+        same = {k: old.get(k) for k in header} == new
+        resized = ({**old["config"], "generations": None} == {**new["config"], "generations": None}
+                   and {k: old.get(k) for k in header if k != "config"} == {k: v for k, v in new.items() if k != "config"}
+                   and prov.get("status") != "complete"
+                   and _checkpointed_generation(out) <= config.generations)
+        if not (same or resized):
+            raise ValueError(f"{out} holds a different regeneration run; use another --out folder")
+        if not same:
+            provenance.atomic_write_json(out / "config.json", header)
+    else:
+        provenance.atomic_write_json(out / "config.json", header)
     if prov.get("status") == "complete":
         return out
 

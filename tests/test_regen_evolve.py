@@ -86,3 +86,18 @@ def test_a_folder_holding_another_run_is_refused(body, tmp_path):
 def test_unknown_damage_is_rejected():
     with pytest.raises(ValueError, match="unknown damage"):
         regen_evolve.RegenEvolutionConfig(damage="middle")
+
+
+def test_an_unfinished_run_can_be_cut_short_or_extended_to_the_same_result(body, tmp_path):
+    task = regen_evolve.start_from_body(body, "left")
+    short = regen_evolve.RegenEvolutionConfig.tiny(generations=4)
+    long = regen_evolve.RegenEvolutionConfig.tiny(generations=8)
+    ref = regen_evolve.load_result(regen_evolve.run(short, task, 3, tmp_path / "ref", progress=False))
+    # Started as an 8-generation run, stopped after 2, finished as a 4-generation one.
+    regen_evolve.run(long, task, 3, tmp_path / "cut", progress=False, stop_after=2)
+    cut = regen_evolve.load_result(regen_evolve.run(short, task, 3, tmp_path / "cut", progress=False))
+    assert np.array_equal(ref["genome"], cut["genome"])
+    pd.testing.assert_frame_equal(ref["generations"], cut["generations"])
+    # A finished run is not reopened with another length.
+    with pytest.raises(ValueError, match="different regeneration run"):
+        regen_evolve.run(long, task, 3, tmp_path / "cut", progress=False)
