@@ -7,6 +7,11 @@ fitness to the GA (``softregen.ga``). After each generation it writes a checkpoi
 atomically; a run killed at any point and started again with the same folder continues from
 the last checkpoint and ends with exactly the results of an uninterrupted run.
 
+The simulator is deterministic, so nothing is simulated twice in a generation: identical
+bodies (common, since children differ from their parents by small mutations) are simulated
+once, and elites keep the results they were evaluated with (``reevaluate_elites`` turns
+that off; the results are the same, only slower).
+
 The run folder::
 
     config.json            the EvolutionConfig, seed, growth settings and fitness function
