@@ -69,13 +69,13 @@ def time_training(variant: str, config: NCAConfig, threads: int, iters: int, war
         raise ValueError(variant)
     for i in range(warmup + iters):
         if i == warmup:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
         out = run(x0)
         loss = per_sample_loss(out, target)["loss"].mean()
         opt.zero_grad()
         loss.backward()
         opt.step()
-    return iters / (time.perf_counter() - t0)
+    return iters / (time.perf_counter() - t0), iters / (time.process_time() - c0)
 
 
 def _worker(args):
@@ -95,24 +95,29 @@ def main():
     ap.add_argument("--parallel", type=int, default=2, help="also run this many trainings at once (0: skip)")
     ap.add_argument("--compile", action="store_true", help="also time torch.compile (minutes to compile)")
     ap.add_argument("--skip-conv3d", action="store_true")
+    ap.add_argument("--quick", action="store_true", help="released architecture, 1 thread only")
     args = ap.parse_args()
     print(f"# cpus {os.cpu_count()}, torch {torch.__version__}")
     print(f"# load before: {uptime()}")
     archs = {"released (depthwise, 32-32)": NCAConfig.released(),
              "paper text (full, 64-64)": NCAConfig.paper_text()}
-    print(f"{'variant':10s} {'architecture':28s} {'threads':>7s} {'it/s':>7s} {'20k steps (min)':>16s}")
+    print("# it/s: wall clock; cpu it/s: per second of this process's CPU time (less sensitive to load)")
+    print(f"{'variant':10s} {'architecture':28s} {'threads':>7s} {'it/s':>7s} {'cpu it/s':>8s} {'20k steps (min)':>16s}")
     variants = ["fast"] + ([] if args.skip_conv3d else ["conv3d"]) + (["compile"] if args.compile else [])
+    if args.quick:
+        archs = dict(list(archs.items())[:1])
     for variant in variants:
         for name, cfg in archs.items():
-            for threads in (1, 2):
-                rate = time_training(variant, cfg, threads, args.iters)
-                print(f"{variant:10s} {name:28s} {threads:7d} {rate:7.2f} {20000 / rate / 60:16.1f}", flush=True)
+            for threads in ((1,) if args.quick else (1, 2)):
+                rate, cpu_rate = time_training(variant, cfg, threads, args.iters)
+                print(f"{variant:10s} {name:28s} {threads:7d} {rate:7.2f} {cpu_rate:8.2f} {20000 / rate / 60:16.1f}",
+                      flush=True)
     if args.parallel > 1:
         cfg = NCAConfig.released()
         ctx = mp.get_context("spawn")
         with ctx.Pool(args.parallel) as pool:
             t0 = time.perf_counter()
-            rates = pool.map(_worker, [("fast", cfg, 1, args.iters)] * args.parallel)
+            rates = [r[0] for r in pool.map(_worker, [("fast", cfg, 1, args.iters)] * args.parallel)]
             wall = time.perf_counter() - t0
         print(f"parallel: {args.parallel} trainings x 1 thread, released: per training "
               f"{', '.join(f'{r:.2f}' for r in rates)} it/s, summed {sum(rates):.2f} it/s (wall {wall:.0f} s)")

@@ -42,12 +42,28 @@ summaries = {name: paper.read_json(d / "summary.json", rebuild(name)) for name, 
 configs = {name: paper.read_json(d / "config.json", rebuild(name)) for name, d in runs.items()}
 
 # %%
+import numpy as np
+import torch
+
+from softregen import morphology
+
+
+def _target(config_record):
+    return torch.from_numpy(morphology.from_layers(config_record["target_layers"],
+                                                   config_record["target_shape_zyx"]).astype(np.int64))
+
+
 window = 5 if SCALE == "tiny" else 100
 fig, axes = plt.subplots(1, len(logs), figsize=(4.2 * len(logs), 3.2), squeeze=False, sharey=True)
 for ax, (name, log) in zip(axes[0], logs.items()):
     ax.plot(log["step"], log["loss"], lw=0.4, alpha=0.35, color="tab:blue", label="per step")
     ax.plot(log["step"], log["loss"].rolling(window, min_periods=1).mean(), color="tab:blue",
             label=f"mean of {window}")
+    # The loss of a grid whose every cell is dead (empty logit 1): a pool that collapsed sits here.
+    target = _target(configs[name])
+    dead = torch.zeros(1, *target.shape, 16)
+    dead[..., 0] = 1.0
+    ax.axhline(float(train.per_sample_loss(dead, target)["loss"]), color="grey", ls=":", lw=1, label="all cells dead")
     ax.set_yscale("log")
     lr = configs[name]["config"]["lr"]
     ax.set_title(f"{name}  (lr {lr:g}, {summaries[name]['steps']} steps)")

@@ -13,7 +13,8 @@
 # equals the target's, empty cells included. Per body: growth from the seed (60 steps),
 # each of the six cuts followed by 200 regrowth steps, and stability (1000 steps from the
 # seed). Each entry is the mean over the cached evaluation's stochastic trials with a 95 %
-# percentile-bootstrap interval (`softregen.metrics.bootstrap_ci`).
+# percentile-bootstrap interval (`softregen.metrics.bootstrap_ci`). "all-empty grid" is the
+# similarity of a grid with no body at all (the target's share of empty cells).
 
 # %% tags=["parameters"]
 from softregen import paper
@@ -25,6 +26,7 @@ import numpy as np
 import pandas as pd
 
 from softregen import damage, metrics, train
+from softregen.nca import load_model
 
 if SCALE == "tiny":
     runs = {"tiny": train.tiny_run(paper.scratch_dir("regen_tiny"), steps=10)}
@@ -41,7 +43,10 @@ def cell(values):
 
 rows, numbers = [], []
 for name, ev in evals.items():
-    row = {"body": name, "trials": ev["trials"], "growth": cell(ev["growth"]["final"])}
+    target = load_model(paper.require(runs[name] / "model.pt", f"make -f data.mk data/regen/{name}/eval.json"))[1]["target"]
+    # An NCA that grows nothing still scores the share of empty cells: the floor of this table.
+    row = {"body": name, "trials": ev["trials"], "all-empty grid": f"{100 * float((target == 0).mean()):.1f}",
+           "growth": cell(ev["growth"]["final"])}
     num = {"body": name, "growth": float(np.mean(ev["growth"]["final"]))}
     for cut in damage.CUTS:
         row[cut] = cell(ev["damage"][cut]["final"])

@@ -353,7 +353,14 @@ def _regrow_all(args, model, payload):
         kinds = list(res["damage"])
         bodies = [target] + [np.array(res["damage"][k][e], np.uint8) for k in kinds
                              for e in ("damaged_example", "regrown_example")]
-        d = metrics.distances(bodies)
+        try:
+            d = metrics.distances(bodies)
+        except Exception as e:  # the simulator is another component: keep the similarity results
+            msg = f"{type(e).__name__}: {str(e).strip().splitlines()[-1] if str(e).strip() else ''}"
+            print(f"softregen regrow: warning: locomotion skipped, the simulator failed ({msg})", file=sys.stderr)
+            res["locomotion_error"] = msg
+            d = None
+    if args.locomotion and d is not None:
         res["locomotion"] = {"original": d[0]}
         for i, k in enumerate(kinds):
             dd, dr = d[1 + 2 * i], d[2 + 2 * i]
