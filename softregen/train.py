@@ -51,6 +51,7 @@ class TrainConfig:
     iou: str = "argmax"              # IoU term: "argmax" (reference, no gradient) or "soft" (differentiable)
     checkpoint_every: int = 250      # training steps between checkpoints
     threads: int = 1                 # torch threads (fixed so that a resumed run reproduces exactly)
+    grad_norm: bool = False          # scale each parameter's gradient to unit L2 norm before Adam (not in Algorithm 1)
     nca: NCAConfig = field(default_factory=NCAConfig)  # the network
 
     def __post_init__(self):
@@ -159,7 +160,8 @@ class Trainer:
     def load_state_dict(self, d: dict) -> None:
         # The step budget and the stopping rule may change between runs; nothing else may.
         budget = ("steps", "loss_threshold", "threshold_window", "checkpoint_every")
-        same = {k: v for k, v in d["config"].items() if k not in budget} == \
+        saved = {**TrainConfig().to_dict(), **d["config"]}  # fields added later take their defaults
+        same = {k: v for k, v in saved.items() if k not in budget} == \
             {k: v for k, v in self.config.to_dict().items() if k not in budget}
         if not same or d["seed"] != self.seed or not np.array_equal(d["target"], self.target_np):
             raise ValueError("checkpoint belongs to a different run (config, seed or target differ); "
@@ -195,6 +197,11 @@ class Trainer:
         loss = terms["loss"].mean()
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
+        if cfg.grad_norm:
+            with torch.no_grad():
+                for p in self.model.parameters():
+                    if p.grad is not None:
+                        p.grad /= p.grad.norm() + 1e-8
         lr = self.opt.param_groups[0]["lr"]
         self.opt.step()
         self.sched.step()

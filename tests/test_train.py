@@ -157,3 +157,9 @@ def test_sigterm_stops_cleanly_and_the_run_resumes(body, tmp_path):
     more = train.train(body, tmp_path / "r", train.TrainConfig.tiny(steps=s["steps"] + 2, checkpoint_every=1000), seed=0)
     assert more["steps"] == s["steps"] + 2
     assert len(pd.read_csv(tmp_path / "r" / "loss.csv")) == s["steps"] + 2
+
+
+def test_grad_norm_option_trains_and_differs(body, tmp_path):
+    a = train.train(body, tmp_path / "a", train.TrainConfig.tiny(steps=3), seed=0)
+    b = train.train(body, tmp_path / "b", train.TrainConfig.tiny(steps=3, grad_norm=True), seed=0)
+    assert a["steps"] == b["steps"] == 3 and a["final_loss"] != b["final_loss"]
