@@ -436,9 +436,64 @@ def _cmd_regen_evolve(args):
     return 0
 
 
+# --- simulate -------------------------------------------------------------------------------
+
+def _add_simulate(sub):
+    p = sub.add_parser("simulate", help="simulate robots with the paper's Voxelyze physics (softregen.sim)")
+    p.add_argument("robots", nargs="+", metavar="ROBOT", help=".vxa/.npy morphology or FILE.json#ROBOT_ID")
+    p.add_argument("--preset", choices=["auto", "paper-3d", "paper-2d"], default="auto",
+                   help="paper settings; auto: paper-2d for (1, Y, X) sheets, paper-3d otherwise")
+    p.add_argument("--sim-time", type=float, default=None, help="override the simulated time (s)")
+    p.add_argument("--settle-early", action="store_true", help="end settling once a body is at rest")
+    p.add_argument("--gif", type=Path, default=None, metavar="DIR", help="write DIR/<robot>.gif of each run")
+    p.add_argument("--json", action="store_true", help="one JSON object per robot")
+    p.set_defaults(func=_cmd_simulate)
+
+
+def _cmd_simulate(args):
+    from . import morphology
+    from .sim import SimConfig, simulate
+
+    bodies = [morphology.load(path) for path in args.robots]
+    overrides = {"settle_early": args.settle_early}
+    if args.sim_time is not None:
+        overrides["sim_time"] = args.sim_time
+    if args.gif:
+        overrides["record_every"] = 100
+    groups = {}  # one batch per preset
+    for i, m in enumerate(bodies):
+        name = args.preset if args.preset != "auto" else ("paper-2d" if m.shape[0] == 1 else "paper-3d")
+        groups.setdefault(name, []).append(i)
+    rows = [None] * len(bodies)
+    for name, idx in groups.items():
+        try:
+            config = SimConfig.preset(name, **overrides)
+        except ValueError as e:
+            raise UserError(str(e)) from None
+        res = simulate([bodies[i] for i in idx], config)
+        for k, i in enumerate(idx):
+            rows[i] = {"file": args.robots[i], "preset": name, "distance": float(res.distance[k]),
+                       "fitness": float(res.fitness[k]), "diverged": bool(res.diverged[k]),
+                       "voxels": int(res.voxels[k]), "steps": int(res.steps[k]), "dt": float(res.dt[k])}
+            if args.gif and res.voxels[k]:
+                from . import render
+
+                args.gif.mkdir(parents=True, exist_ok=True)
+                tr, m = res.trajectory[k], bodies[i]
+                path = args.robots[i]
+                stem = path.split("#")[-1] if "#" in path else Path(path).stem
+                rows[i]["gif"] = str(render.write_gif(args.gif / f"{stem}.gif", tr["pos"], m[m > 0], times=tr["t"]))
+    for row in rows:
+        print(json.dumps(row) if args.json else
+              f"{row['file']}: distance {row['distance']:.4f} voxel lengths, fitness {row['fitness']:.4f}, "
+              f"{row['voxels']} voxels, {row['steps']} steps ({row['preset']})"
+              + (", DIVERGED" if row["diverged"] else ""))
+    return 0
+
+
 # --- registry -----------------------------------------------------------------------------
 
-SUBCOMMANDS = [_add_info, _add_convert, _add_evolve, _add_grow, _add_train_regen, _add_regrow,
+SUBCOMMANDS = [_add_info, _add_convert, _add_simulate, _add_evolve, _add_grow, _add_train_regen, _add_regrow,
                _add_regen_evolve]
 
 

@@ -102,3 +102,88 @@ def locomotion_snapshots(ax, pos, material, *, frames=None, view: str = "top", s
     if title:
         ax.set_title(title, fontsize=9)
     return ax
+
+
+def _default_view(pos) -> str:
+    """``top`` for a flat sheet (the paper's 2D robots), ``side`` for a 3D body."""
+    pos = np.asarray(pos)
+    return "top" if pos.size and np.ptp(pos[0, :, 2]) < 0.5 else "side"
+
+
+def _frame_limits(pos, j: int, pad: float = 1.0):
+    lo = pos[:, :, [0, j]].min(axis=(0, 1)) - pad
+    hi = pos[:, :, [0, j]].max(axis=(0, 1)) + pad
+    if j == 2:
+        lo[1] = min(lo[1], -0.5)  # keep the floor in view
+    return lo, hi
+
+
+def _draw_frame(ax, p, cols, j, limits, size, floor):
+    ax.scatter(p[:, 0], p[:, j], s=size, marker="s", c=cols, edgecolors="none")
+    (x0, y0), (x1, y1) = limits
+    if floor:
+        ax.axhline(0.0, color="0.4", lw=0.8)
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+
+def locomotion_strip(fig, pos, material, *, times=None, n: int = 6, view: str | None = None,
+                     size: float = 12.0, title: str | None = None):
+    """``n`` snapshots of a simulated run in panels side by side, on one common frame.
+
+    ``pos`` (F, voxels, 3) and ``times`` (F,) as in ``SimResult.trajectory``; ``material``
+    the voxels' cell types in the same (raster) order, e.g. ``m[m > 0]``. ``view`` is
+    ``"side"`` (x-z, with the floor) or ``"top"`` (x-y); by default top for flat sheets.
+    """
+    pos = np.asarray(pos)
+    view = view or _default_view(pos)
+    j = 1 if view == "top" else 2
+    cols = colour_table()[np.asarray(material, dtype=int)]
+    limits = _frame_limits(pos, j)
+    picks = np.unique(np.linspace(0, len(pos) - 1, n).round().astype(int))
+    axes = fig.subplots(1, len(picks), squeeze=False)[0]
+    for ax, f in zip(axes, picks):
+        _draw_frame(ax, pos[f], cols, j, limits, size, floor=view == "side")
+        if times is not None:
+            ax.set_title(f"t = {float(times[f]):.2f} s", fontsize=8)
+    if title:
+        fig.suptitle(title, fontsize=9)
+    return axes
+
+
+def write_gif(path, pos, material, *, times=None, view: str | None = None, fps: int = 20,
+              size: float = 24.0, dpi: int = 80, max_frames: int = 200):
+    """Write a simulated run (``SimResult.trajectory`` of one robot) as an animated GIF.
+
+    Frames are thinned to at most ``max_frames``. Returns the path.
+    """
+    import imageio.v2 as imageio
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    pos = np.asarray(pos)
+    view = view or _default_view(pos)
+    j = 1 if view == "top" else 2
+    cols = colour_table()[np.asarray(material, dtype=int)]
+    limits = _frame_limits(pos, j)
+    picks = np.unique(np.linspace(0, len(pos) - 1, min(len(pos), max_frames)).round().astype(int))
+    span = limits[1] - limits[0]
+    fig, ax = plt.subplots(figsize=(max(2.0, 0.25 * span[0]), max(1.5, 0.25 * span[1])), dpi=dpi)
+    images = []
+    try:
+        for f in picks:
+            ax.clear()
+            _draw_frame(ax, pos[f], cols, j, limits, size, floor=view == "side")
+            if times is not None:
+                ax.set_title(f"t = {float(times[f]):.3f} s", fontsize=8)
+            fig.canvas.draw()
+            images.append(np.asarray(fig.canvas.buffer_rgba())[:, :, :3].copy())
+    finally:
+        plt.close(fig)
+    imageio.mimsave(path, images, duration=1.0 / fps, loop=0)
+    return path

@@ -2,57 +2,66 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 import time
-from dataclasses import dataclass, field
+import warnings
+from dataclasses import dataclass
 
 import numpy as np
 
-from ..morphology import validate_batch
+from ..morphology import MorphologyError, validate_batch
 from .config import SimConfig
-from .layout import pack
+from .layout import LANES, pack
 
-_TAICHI = {"arch": None, "compile_s": 0.0}
-_ENGINES: dict = {}
+_STATE = {"arch": None}
+_ENGINES: dict = {}  # capacity bucket -> Engine (its kernels compile once)
 
 
 @dataclass
 class SimResult:
-    """Per-robot results of one ``simulate`` call (arrays indexed like the input robots)."""
+    """Per-robot results of one ``simulate`` call, indexed like the input robots."""
 
-    distance: np.ndarray  # voxel lengths the centre of mass moved in x-y from settle time to end
-    fitness: np.ndarray  # distance - voxel_cost * voxels; 0 for empty or diverged robots
-    diverged: np.ndarray  # bool: non-finite state or an axial strain above divergence_strain
+    distance: np.ndarray  # voxel lengths the centre of mass moved in x-y, settle time to end
+    fitness: np.ndarray  # distance - voxel_cost * voxels; 0 for an empty or diverged robot
+    diverged: np.ndarray  # bool: non-finite state, or an axial strain above divergence_strain
     voxels: np.ndarray  # int: non-empty voxels
     dt: np.ndarray  # s, each robot's time step
     steps: np.ndarray  # int: steps taken
     wall_s: float = 0.0  # wall time of the call
-    compile_s: float = 0.0  # taichi compile time spent in this call
-    trajectory: list | None = None  # per robot: {"t": (F,), "pos": (F, n_voxels, 3)} in voxel lengths
+    compile_s: float = 0.0  # of which spent compiling taichi kernels (first call per capacity)
+    trajectory: list | None = None  # with record_every: per robot {"t": (F,), "pos": (F, voxels, 3)}, voxel lengths
     config: SimConfig | None = None
-    notes: list = field(default_factory=list)
 
-    def __len__(self):
+    def __len__(self) -> int:
         return len(self.distance)
 
     @property
     def voxel_steps(self) -> int:
-        return int(np.sum(self.voxels.astype(np.int64) * self.steps))
+        """Sum over robots of voxels x steps: the work done."""
+        return int(np.sum(self.voxels * self.steps))
 
 
 def init_taichi(arch: str | None = None) -> str:
-    """Initialise taichi once per process: CPU by default, ``SOFTREGEN_ARCH=cuda`` (or arch) for a GPU."""
+    """Initialise taichi once per process: ``cpu`` unless ``arch`` or ``SOFTREGEN_ARCH`` says
+    ``cuda`` (or ``gpu``). Later calls return the arch in use and change nothing."""
+    if _STATE["arch"] is not None:
+        return _STATE["arch"]
+    want = (arch or os.environ.get("SOFTREGEN_ARCH") or "cpu").lower()
+    if want not in ("cpu", "cuda", "gpu"):
+        raise ValueError(f"SOFTREGEN_ARCH={want!r}; use cpu, cuda or gpu")
+    # taichi prints a banner on import and on init: keep stdout clean for --json output (and
+    # no print buffer, which would wrap every kernel call when stdout is redirected)
+    os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "false")
+    os.environ.setdefault("TI_ENABLE_PYBUF", "0")
     import taichi as ti
 
-    want = (arch or os.environ.get("SOFTREGEN_ARCH", "cpu")).lower()
-    if _TAICHI["arch"] is not None:
-        return _TAICHI["arch"]
-    archs = {"cpu": ti.cpu, "cuda": ti.cuda, "gpu": ti.gpu, "vulkan": ti.vulkan}
-    if want not in archs:
-        raise ValueError(f"SOFTREGEN_ARCH={want!r}; use one of {', '.join(archs)}")
-    ti.init(arch=archs[want], default_fp=ti.f64, default_ip=ti.i32, offline_cache=True,
-            log_level=ti.WARN, random_seed=0, fast_math=False)
-    _TAICHI["arch"] = want
+    with contextlib.redirect_stdout(io.StringIO()):
+        # fast_math stays off: the kernels test for NaN and rely on IEEE comparisons
+        ti.init(arch=getattr(ti, want), default_fp=ti.f64, default_ip=ti.i32, fast_math=False,
+                offline_cache=True, log_level=ti.WARN, random_seed=0)
+    _STATE["arch"] = want
     return want
 
 
@@ -61,35 +70,51 @@ def _bucket(n: int, lo: int) -> int:
 
 
 def _engine(batch):
-    """An Engine whose capacity holds the batch (kernels compile once per capacity bucket)."""
+    """An Engine with room for the batch; one per power-of-two capacity, so recompiles are rare."""
     from .kernels import Engine
 
     key = (_bucket(batch.n_robots, 64), _bucket(batch.n_voxels, 4096),
-           _bucket(batch.n_links, 8192), _bucket(len(batch.surf_list), 4096))
+           _bucket(batch.n_links + LANES, 8192),  # + the zero packet missing links read
+           _bucket(len(batch.surf_list), 4096))
     if key not in _ENGINES:
         _ENGINES[key] = Engine(*key)
     return _ENGINES[key]
 
 
-def simulate(morphologies, config: SimConfig | None = None) -> SimResult:
-    """Simulate every robot in ``morphologies`` (``m[z, y, x]`` arrays, any mix of shapes).
+def _check_fixed(fixed, ms):
+    if fixed is None:
+        return None
+    fixed = list(fixed)
+    if len(fixed) != len(ms):
+        raise MorphologyError(f"fixed has {len(fixed)} entries for {len(ms)} morphologies")
+    for i, (f, m) in enumerate(zip(fixed, ms)):
+        if f is not None and np.shape(f) != m.shape:
+            raise MorphologyError(f"fixed[{i}] has shape {np.shape(f)}, its morphology {m.shape}")
+    return fixed
 
-    Each robot is placed with its lattice cell (x, y, z) at ((x, y, z) + 0.5) voxel sizes, as
-    Voxelyze places it, so a body whose lowest layer is empty starts above the floor and falls.
-    Robots never interact. A robot with no voxels gets distance and fitness 0 and takes no
-    steps; a robot that diverges (non-finite state or axial strain above
-    ``config.divergence_strain``) stops there with distance and fitness 0 and ``diverged``
-    set, and never disturbs the rest of the batch.
 
-    Differences from Voxelyze, all deliberate: a robot without any link (a lone voxel, or
-    several lone voxels) steps with k = E * L like every other robot rather than Voxelyze's
-    k = E, which would make its step 30x shorter; with ``settle_early`` a robot that is at
-    rest before the settle time jumps its clock there.
+def simulate(morphologies, config: SimConfig | None = None, *, fixed=None) -> SimResult:
+    """Simulate every robot of ``morphologies`` (``m[z, y, x]`` arrays, any mix of shapes).
+
+    A robot's lattice cell (x, y, z) starts at ((x, y, z) + 0.5) voxel sizes, as in Voxelyze,
+    so a body whose lowest layers are empty falls onto the floor first. Robots never interact.
+    An empty robot takes no steps and gets distance and fitness 0. A robot that diverges
+    (non-finite state, or an axial strain above ``config.divergence_strain``) stops there
+    with distance and fitness 0 and ``diverged`` set; the rest of the batch carries on.
+    ``fixed`` (optional, per robot None or a boolean array of the morphology's shape) clamps
+    voxels in place, like Voxelyze's fixed regions.
+
+    Deliberate differences from Voxelyze: a robot without any link (lone voxels) steps with
+    k = E L like any other rather than Voxelyze's k = E, which would make its step 30x
+    shorter; with ``config.settle_early`` a robot at rest before the settle time jumps its
+    clock to the settle time. Results are bit-identical for the same robots and config on
+    the same machine and thread count, whatever else is in the batch (with the default
+    per-robot time step).
     """
     start = time.perf_counter()
     config = config or SimConfig.paper_3d()
     ms = validate_batch(morphologies)
-    batch = pack(ms, config)
+    batch = pack(ms, config, _check_fixed(fixed, ms))
     R = batch.n_robots
     voxels = batch.vox_count.astype(np.int64)
     steps = np.zeros(R, dtype=np.int64)
@@ -101,22 +126,22 @@ def simulate(morphologies, config: SimConfig | None = None) -> SimResult:
     if batch.n_voxels:
         init_taichi()
         import taichi as ti
-        from .kernels import load
+
+        from .kernels import MAX_CANDIDATES, load
 
         engine = _engine(batch)
         load(engine, batch, config)
-        record = config.record_every
         frames, times = [], []
 
         def snapshot():
             frames.append(engine.pose.to_numpy()[: batch.n_voxels, :3])
             times.append(engine.r_t.to_numpy()[:R])
 
-        if record:
+        if config.record_every:
             snapshot()
         k = 0
         while True:
-            if k == 0 and not getattr(engine, "compiled", False):  # taichi compiles on the first call
+            if not getattr(engine, "compiled", False):  # the first call compiles the kernels
                 t0 = time.perf_counter()
                 engine.step()
                 ti.sync()
@@ -125,24 +150,30 @@ def simulate(morphologies, config: SimConfig | None = None) -> SimResult:
             else:
                 engine.step()
             k += 1
-            if record and k % record == 0:
+            if config.record_every and k % config.record_every == 0:
                 snapshot()
             if k % 64 == 0 and not engine.r_active.to_numpy()[:R].any():
                 break
 
+        if config.record_every:
+            snapshot()  # the final state, whatever the step count
         steps = engine.r_steps.to_numpy()[:R].astype(np.int64)
         diverged = engine.r_diverged.to_numpy()[:R].astype(bool)
-        ini = engine.r_ini_cm.to_numpy()[:R]
-        end = engine.r_cm.to_numpy()[:R]
+        ini, end = engine.r_ini_cm.to_numpy()[:R], engine.r_cm.to_numpy()[:R]
         distance = np.hypot(end[:, 0] - ini[:, 0], end[:, 1] - ini[:, 1]) / config.voxel_size
-        distance = np.where(diverged | (voxels == 0), 0.0, distance)
-        if record:  # frames after a robot stopped repeat its last state: drop them
+        distance = np.where(diverged, 0.0, distance)
+        if engine.r_overflow.to_numpy()[:R].any():  # never seen on paper-sized bodies
+            warnings.warn(f"some voxels had more than {MAX_CANDIDATES} self-collision partners; "
+                          "the extra ones were ignored", RuntimeWarning, stacklevel=2)
+        if config.record_every:  # a stopped robot's later frames repeat its last state: drop them
             pos, tt = np.stack(frames) / config.voxel_size, np.stack(times)
             trajectory = []
             for r in range(R):
                 s, n = batch.vox_start[r], batch.vox_count[r]
                 keep = np.r_[True, np.diff(tt[:, r]) > 0]
                 trajectory.append({"t": tt[keep, r], "pos": pos[keep, s:s + n]})
+    elif config.record_every:
+        trajectory = [{"t": np.zeros(1), "pos": np.zeros((1, 0, 3))} for _ in range(R)]
 
     fitness = np.where(diverged | (voxels == 0), 0.0, distance - config.voxel_cost * voxels)
     return SimResult(distance=distance, fitness=fitness, diverged=diverged, voxels=voxels,

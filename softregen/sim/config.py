@@ -24,6 +24,7 @@ class SimConfig:
     voxel_size: float = 1e-3  # m, lattice dimension; distances are reported in these units
     gravity: float = -27.468  # m/s^2 along z
     gravity_enabled: bool = True  # apply gravity at all
+    initial_velocity: tuple = (0.0, 0.0, 0.0)  # m/s, every voxel's velocity at t = 0
     floor_enabled: bool = True  # a flat floor at z = 0 with penalty contact and friction
 
     # --- actuation (Voxelyze thermal expansion) ------------------------------------------------

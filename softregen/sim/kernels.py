@@ -22,7 +22,9 @@ VXS_Voxel, VXS_BondCollision, VX_Sim), re-derived and written afresh here.
 import numpy as np
 import taichi as ti
 
-from .layout import NEARBY_INDEX
+from . import lanes as lanes_
+from .lanes import lanes
+from .layout import LANES, NEARBY_INDEX
 
 # Voxelyze's numeric constants (PREC_MED build): small-angle bond thresholds and friends.
 SMALL_ANGLE_RAD = 1.732e-2
@@ -34,6 +36,7 @@ SA_BOND_EXT_PERC = 1.30
 HYSTERESIS = 1.1
 PI_VX = 3.14159265358979
 DISCARD_ANGLE_RAD = 1e-7
+COS_DISCARD = float(np.cos(PI_VX - DISCARD_ANGLE_RAD))
 TWO_PI_F32 = float(2 * np.float32(3.1415926))  # Voxelyze actuates with sin(2*3.1415926f*t/T)
 
 MAX_CANDIDATES = 64  # self-collision partners kept per voxel
@@ -73,6 +76,17 @@ def rot_inv(q, f):
     return vec3(tw * x + tx * w + ty * z - tz * y,
                 tw * y - tx * z + ty * w + tz * x,
                 tw * z + tx * y - ty * x + tz * w)
+
+
+@ti.func
+def inv_rotation_matrix(q):
+    """The matrix of rot_inv(q, .): q* f q, for any (not necessarily unit) quaternion."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    ww, xx, yy, zz = w * w, x * x, y * y, z * z
+    xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
+    return ti.Matrix([[ww + xx - yy - zz, 2 * (xy + wz), 2 * (xz - wy)],
+                      [2 * (xy - wz), ww - xx + yy - zz, 2 * (yz + wx)],
+                      [2 * (xz + wy), 2 * (yz - wx), ww - xx - yy + zz]], dt=ti.f64)
 
 
 @ti.func
@@ -116,32 +130,32 @@ def from_angle_to_pos_x(v):
 
 
 @ti.func
-def to_x(axis: ti.i32, v):
+def to_x(axis: ti.template(), v):
     """A vector of a link along `axis` expressed as if the link pointed along +x."""
     out = v
-    if axis == 1:
+    if ti.static(axis == 1):
         out = vec3(v[1], -v[0], v[2])
-    elif axis == 2:
+    elif ti.static(axis == 2):
         out = vec3(v[2], v[1], -v[0])
     return out
 
 
 @ti.func
-def to_x_quat(axis: ti.i32, q):
+def to_x_quat(axis: ti.template(), q):
     out = q
-    if axis == 1:
+    if ti.static(axis == 1):
         out = vec4(q[0], q[2], -q[1], q[3])
-    elif axis == 2:
+    elif ti.static(axis == 2):
         out = vec4(q[0], q[3], q[2], -q[1])
     return out
 
 
 @ti.func
-def from_x(axis: ti.i32, v):
+def from_x(axis: ti.template(), v):
     out = v
-    if axis == 1:
+    if ti.static(axis == 1):
         out = vec3(-v[1], v[0], v[2])
-    elif axis == 2:
+    elif ti.static(axis == 2):
         out = vec3(-v[2], v[1], v[0])
     return out
 
@@ -164,12 +178,14 @@ class Engine:
         f64, i32 = ti.f64, ti.i32
         self.n = ti.field(i32, shape=4)  # robots, voxels, links, surface voxels
         self.params = ti.field(f64, shape=N_PARAMS)
-        self.mat = ti.field(f64, shape=(5, 12))  # per cell type, see set_tables
+        self.mat = ti.field(f64, shape=(5, 13))  # per cell type, see _tables
         self.pair = ti.field(f64, shape=(25, 18))  # per material pair, see set_tables
         self.nearby_index = ti.field(i32, shape=(7, 7, 7))
 
         # robots
         self.r_dt = ti.field(f64, shape=cap_robots)
+        self.r_inv_dt = ti.field(f64, shape=cap_robots)
+        self.r_act = ti.field(f64, shape=cap_robots)  # actuation temperature factor of this step
         self.r_t = ti.field(f64, shape=cap_robots)
         self.r_active = ti.field(i32, shape=cap_robots)
         self.r_diverged = ti.field(i32, shape=cap_robots)
@@ -179,7 +195,6 @@ class Engine:
         self.r_cm = ti.Vector.field(3, f64, shape=cap_robots)
         self.r_maxvel = ti.field(f64, shape=cap_robots)
         self.r_maxdisp = ti.field(f64, shape=cap_robots)
-        self.r_rebuild = ti.field(i32, shape=cap_robots)
         self.r_overflow = ti.field(i32, shape=cap_robots)
         self.r_vstart = ti.field(i32, shape=cap_robots)
         self.r_vcount = ti.field(i32, shape=cap_robots)
@@ -193,30 +208,44 @@ class Engine:
         self.v_cell = ti.Vector.field(3, i32, shape=cap_voxels)
         self.v_slot = ti.Vector.field(6, i32, shape=cap_voxels)
         self.v_surface = ti.field(i32, shape=cap_voxels)
+        self.v_fixed = ti.field(i32, shape=cap_voxels)
         self.v_nearby = ti.field(ti.u64, shape=cap_voxels)
         self.pose = ti.Vector.field(8, f64, shape=cap_voxels)  # position (3), quaternion w,x,y,z (4), rest size
         self.linmom = ti.Vector.field(3, f64, shape=cap_voxels)
         self.angmom = ti.Vector.field(3, f64, shape=cap_voxels)
-        self.vel = ti.Vector.field(3, f64, shape=cap_voxels)
         self.v_ncand = ti.field(i32, shape=cap_voxels)
         self.pose_new = ti.Vector.field(8, f64, shape=cap_voxels)
         self.v_cand = ti.field(i32, shape=(cap_voxels, MAX_CANDIDATES))
         self.surf_list = ti.field(i32, shape=cap_surface)
 
         # links
+        self.l_robot = ti.field(i32, shape=cap_links)
         self.l_a = ti.field(i32, shape=cap_links)
         self.l_b = ti.field(i32, shape=cap_links)
-        self.l_axis = ti.field(i32, shape=cap_links)
+        self.axis_start = ti.field(i32, shape=4)
         self.l_pair = ti.field(i32, shape=cap_links)
         self.l_small = ti.field(i32, shape=cap_links)
-        self.l_last = ti.Vector.field(9, f64, shape=cap_links)  # last Pos2, Angle1, Angle2 (bond damping)
-        self.l_out = ti.Vector.field(6, f64, shape=(cap_links, 2))  # force, moment on voxel 1 / voxel 2
+        # last Pos2, Angle1, Angle2 of each link (bond damping), packet by packet: [packet, component][lane]
+        self.l_last = ti.Vector.field(LANES, f64, shape=(cap_links // LANES, 9))
+        # force on voxel 1 (minus that on voxel 2) and the moments on 1 and 2, packet by packet
+        self.l_out = ti.Vector.field(LANES, f64, shape=(cap_links // LANES, 9))
 
         self.nearby_index.from_numpy(NEARBY_INDEX)
 
     # ------------------------------------------------------------------------------------------
     @ti.kernel
     def reset_state(self):
+        L = self.params[P_L]
+        for i in range(self.n[1]):
+            self.linmom[i] = vec3(0.0, 0.0, 0.0)
+            self.angmom[i] = vec3(0.0, 0.0, 0.0)
+            self.v_ncand[i] = 0
+        for c in range(9):
+            self.l_out[self.n[2] // LANES, c] = lanes(0.0)
+        for l in range(self.n[2]):
+            self.l_small[l] = 1
+            for c in ti.static(range(9)):
+                self.l_last[l // LANES, c][l % LANES] = 0.0
         for r in range(self.n[0]):
             self.r_t[r] = 0.0
             self.r_active[r] = ti.i32(self.r_vcount[r] > 0)
@@ -224,90 +253,34 @@ class Engine:
             self.r_steps[r] = 0
             self.r_cm_init[r] = 0
             self.r_maxvel[r] = 0.0
-            self.r_maxdisp[r] = 1e30  # forces a candidate rebuild on the first step
-            self.r_rebuild[r] = 0
+            self.r_maxdisp[r] = 1e30  # forces a candidate rebuild before the first step
             self.r_overflow[r] = 0
             self.r_rest[r] = 0.0
             self.r_ini_cm[r] = vec3(0.0, 0.0, 0.0)
             self.r_cm[r] = self._centre_of_mass(r)
-        for i in range(self.n[1]):
-            self.linmom[i] = vec3(0.0, 0.0, 0.0)
-            self.angmom[i] = vec3(0.0, 0.0, 0.0)
-            self.vel[i] = vec3(0.0, 0.0, 0.0)
-            self.v_ncand[i] = 0
-        for l in range(self.n[2]):
-            self.l_small[l] = 1
-            self.l_last[l] = ti.Vector([0.0] * 9, dt=ti.f64)
+            if self.r_active[r]:
+                self._prepare(r, L)
 
     # ------------------------------------------------------------------------------------------
     @ti.kernel
     def step(self):
         L = self.params[P_L]
-        # 1. per robot, before integration (Voxelyze: IniCM, UpdateCollisions)
-        for r in range(self.n[0]):
-            if self.r_active[r]:
-                if self.r_cm_init[r] == 0 and self.r_t[r] > self.params[P_SETTLE]:
-                    self.r_ini_cm[r] = self.r_cm[r]
-                    self.r_cm_init[r] = 1
-                self.r_rebuild[r] = 0
-                if self.params[P_SELFCOL] > 0:
-                    steps = self.r_steps[r]
-                    dt_prev = self.r_dt[r] if steps > 0 else 0.0
-                    self.r_maxdisp[r] += ti.abs(self.r_maxvel[r] * dt_prev / L)
-                    if self.r_maxdisp[r] > (self.params[P_HORIZON] - 1.0) / 2:
-                        self.r_rebuild[r] = 1
-                        self.r_maxdisp[r] = 0.0
-
-        # 2. self-collision candidates (Voxelyze CalcL1Bonds): surface voxels of the same robot,
-        # not within three bond hops, closer than horizon * rest size of the lower-numbered one.
-        for i in range(self.n[1]):
-            r = self.v_robot[i]
-            if self.r_active[r] and self.r_rebuild[r] and self.v_surface[i]:
-                n = 0
-                pi = self.pose[i]
-                filt = self.params[P_HORIZON] * 1.5 * L
-                filt2 = filt * filt
-                for k in range(self.r_scount[r]):
-                    j = self.surf_list[self.r_sstart[r] + k]
-                    if j != i:
-                        pj = self.pose[j]
-                        d = pj.xyz - pi.xyz
-                        d2 = d.dot(d)
-                        if d2 < filt2:
-                            near = 0
-                            o = self.v_cell[j] - self.v_cell[i]
-                            if ti.abs(o[0]) + ti.abs(o[1]) + ti.abs(o[2]) <= 3:
-                                bit = self.nearby_index[o[0] + 3, o[1] + 3, o[2] + 3]
-                                near = ti.i32((self.v_nearby[i] >> ti.u64(bit)) & ti.u64(1))
-                            if near == 0:
-                                s_lo = pi[7] if i < j else pj[7]
-                                act = self.params[P_HORIZON] * (s_lo + s_lo) * 0.5
-                                if d2 < act * act:
-                                    if n < MAX_CANDIDATES:
-                                        self.v_cand[i, n] = j
-                                        n += 1
-                                    else:
-                                        self.r_overflow[r] = 1
-                self.v_ncand[i] = n
-
-        # 3. links (Voxelyze CVXS_BondInternal::CalcLinForce + AddDampForces)
-        for l in range(self.n[2]):
-            a = self.l_a[l]
-            b = self.l_b[l]
-            r = self.v_robot[a]
-            if self.r_active[r]:
-                self._link(l, a, b, r, L)
+        # 1. links (Voxelyze CVXS_BondInternal::CalcLinForce + AddDampForces), packet by packet;
+        # links are grouped by axis, so the axis branch is the same for long runs of packets
+        for k in range(self.axis_start[3] // LANES):
+            if k < self.axis_start[1] // LANES:
+                self._link_packet(k, 0, L)
+            elif k < self.axis_start[2] // LANES:
+                self._link_packet(k, 1, L)
+            else:
+                self._link_packet(k, 2, L)
 
         # 4. voxels (Voxelyze CVXS_Voxel::EulerStep); contacts read the positions before the
-        # step, so the new poses go to pose_new and are copied over once every voxel is done
+        # step, so the new poses go to pose_new (copied back in 5, once every voxel is done)
         for i in range(self.n[1]):
             r = self.v_robot[i]
             if self.r_active[r] and self.r_diverged[r] == 0:
                 self._voxel(i, r, L)
-        for i in range(self.n[1]):
-            r = self.v_robot[i]
-            if self.r_active[r] and self.r_diverged[r] == 0:
-                self.pose[i] = self.pose_new[i]
 
         # 5. per robot, after integration (Voxelyze: CurTime += dt, UpdateStats, stop condition)
         for r in range(self.n[0]):
@@ -318,12 +291,21 @@ class Engine:
                     t = self.r_t[r] + self.r_dt[r]
                     self.r_t[r] = t
                     self.r_steps[r] += 1
-                    cm = self._centre_of_mass(r)
-                    vmax2 = 0.0
+                    # the new poses, the centre of mass and the fastest voxel (Voxelyze UpdateStats)
                     s = self.r_vstart[r]
+                    cm = vec3(0.0, 0.0, 0.0)
+                    total = 0.0
+                    vmax2 = 0.0
                     for k in range(self.r_vcount[r]):
-                        v = self.vel[s + k]
+                        pose = self.pose_new[s + k]
+                        self.pose[s + k] = pose
+                        mat = self.v_mat[s + k]
+                        mass = self.mat[mat, 6]
+                        cm += pose.xyz * mass
+                        total += mass
+                        v = self.linmom[s + k] * self.mat[mat, 11]
                         vmax2 = ti.max(vmax2, v.dot(v))
+                    cm /= total
                     self.r_cm[r] = cm
                     self.r_maxvel[r] = ti.sqrt(vmax2)
                     if not (is_finite(cm[0]) and is_finite(cm[1]) and is_finite(cm[2]) and is_finite(vmax2)):
@@ -340,6 +322,60 @@ class Engine:
                             self.r_rest[r] = 0.0
                         if self.r_rest[r] >= self.params[P_REST_TIME] and t < self.params[P_SETTLE]:
                             self.r_t[r] = self.params[P_SETTLE]
+                    if self.r_active[r]:
+                        self._prepare(r, L)
+
+    @ti.func
+    def _prepare(self, r, L):
+        """What Voxelyze does at the start of a step, before integrating (TimeStep, UpdateCollisions)."""
+        t = self.r_t[r]
+        act = 0.0  # Voxelyze: CTE * TempAmplitude * sin(2 pi t / period) once t >= settle time
+        if self.params[P_ACT] > 0 and t >= self.params[P_SETTLE]:
+            act = self.params[P_TEMP_AMP] * ti.sin(TWO_PI_F32 * (t / self.params[P_PERIOD]))
+        self.r_act[r] = act
+        if self.r_cm_init[r] == 0 and t > self.params[P_SETTLE]:  # the centre of mass to measure from
+            self.r_ini_cm[r] = self.r_cm[r]
+            self.r_cm_init[r] = 1
+        if self.params[P_SELFCOL] > 0:
+            # rebuild the contact lists once the fastest voxel may have moved (horizon - 1) / 2
+            # voxel sizes since the last rebuild (Voxelyze's collision horizon)
+            dt_prev = self.r_dt[r] if self.r_steps[r] > 0 else 0.0
+            self.r_maxdisp[r] += ti.abs(self.r_maxvel[r] * dt_prev / L)
+            if self.r_maxdisp[r] > (self.params[P_HORIZON] - 1.0) / 2:
+                self.r_maxdisp[r] = 0.0
+                for a in range(self.r_scount[r]):
+                    self._candidates(self.surf_list[self.r_sstart[r] + a], r, L)
+
+    @ti.func
+    def _candidates(self, i, r, L):
+        """Voxel i's contact partners (Voxelyze CalcL1Bonds): surface voxels of the same robot,
+        not within three bond hops, closer than horizon x the rest size of the lower-numbered one."""
+        n = 0
+        pi = self.pose[i]
+        filt = self.params[P_HORIZON] * 1.5 * L
+        filt2 = filt * filt
+        for k in range(self.r_scount[r]):
+            j = self.surf_list[self.r_sstart[r] + k]
+            if j != i:
+                pj = self.pose[j]
+                d = pj.xyz - pi.xyz
+                d2 = d.dot(d)
+                if d2 < filt2:
+                    near = 0
+                    o = self.v_cell[j] - self.v_cell[i]
+                    if ti.abs(o[0]) + ti.abs(o[1]) + ti.abs(o[2]) <= 3:
+                        bit = self.nearby_index[o[0] + 3, o[1] + 3, o[2] + 3]
+                        near = ti.i32((self.v_nearby[i] >> ti.u64(bit)) & ti.u64(1))
+                    if near == 0:
+                        s_lo = pi[7] if i < j else pj[7]
+                        act = self.params[P_HORIZON] * (s_lo + s_lo) * 0.5
+                        if d2 < act * act:
+                            if n < MAX_CANDIDATES:
+                                self.v_cand[i, n] = j
+                                n += 1
+                            else:
+                                self.r_overflow[r] = 1
+        self.v_ncand[i] = n
 
     @ti.func
     def _centre_of_mass(self, r):
@@ -355,108 +391,124 @@ class Engine:
         return cm
 
     @ti.func
-    def _link(self, l, a, b, r, L):
-        axis = self.l_axis[l]
-        pa = self.pose[a]
-        pb = self.pose[b]
-        rel = to_x(axis, pb.xyz - pa.xyz)
-        q1 = to_x_quat(axis, vec4(pa[3], pa[4], pa[5], pa[6]))
-        q2 = to_x_quat(axis, vec4(pb[3], pb[4], pb[5], pb[6]))
-        p = rot_inv(q1, rel)
-        nq2 = qmul(qconj(q1), q2)
-        nom = 0.5 * (pa[7] + pb[7])
+    def _link_packet(self, k, axis: ti.template(), L):
+        """LANES links at once (see lanes.py): beam forces and moments on both voxels.
 
-        small = self.l_small[l]
-        changed = 0
-        small_turn = (ti.abs(p[2]) + ti.abs(p[1])) / p[0]
-        extend = p[0] / nom
-        if small == 0 and nq2[0] > SMALL_ANGLE_W and small_turn < SA_BOND_BEND_RAD and extend < SA_BOND_EXT_PERC:
-            small = 1
-            changed = 1
-        elif small == 1 and (not nq2[0] > SMALLISH_ANGLE_W or small_turn > HYSTERESIS * SA_BOND_BEND_RAD
-                             or extend > HYSTERESIS * SA_BOND_EXT_PERC):
-            small = 0
-            changed = 1
-        self.l_small[l] = small
-
-        P = vec3(0.0, 0.0, 0.0)
-        A1 = vec3(0.0, 0.0, 0.0)
-        A2 = vec3(0.0, 0.0, 0.0)
-        total_rot = vec4(1.0, 0.0, 0.0, 0.0)
-        if small:
-            A2 = to_rotation_vector(nq2)
-            P = vec3(p[0] - nom, p[1], p[2])
-            total_rot = qconj(q1)
-        else:
-            align = from_angle_to_pos_x(p)
-            total_rot = qmul(align, qconj(q1))
-            P = vec3(rel.norm() - nom, 0.0, 0.0)
-            A1 = to_rotation_vector(align)
-            A2 = to_rotation_vector(qmul(total_rot, q2))
-
-        strain = P[0] / L
-        if strain > self.params[P_DIVSTRAIN] or not is_finite(strain):
-            self.r_diverged[r] = 1
-
-        k = self.l_pair[l]
-        stress = self._stress(k, strain)
-        area = L * L
-        a2, b1, b2, b3 = self.pair[k, 1], self.pair[k, 2], self.pair[k, 3], self.pair[k, 4]
-        F1 = vec3(stress * (area + area) / 2, b1 * P[1] - b2 * (A1[2] + A2[2]), b1 * P[2] + b2 * (A1[1] + A2[1]))
-        F2 = -F1
-        M1 = vec3(a2 * (A1[0] - A2[0]), b2 * P[2] + b3 * (2 * A1[1] + A2[1]), -b2 * P[1] + b3 * (2 * A1[2] + A2[2]))
-        M2 = vec3(a2 * (A2[0] - A1[0]), b2 * P[2] + b3 * (A1[1] + 2 * A2[1]), -b2 * P[1] + b3 * (A1[2] + 2 * A2[2]))
-
-        if changed == 0:
-            if self.r_steps[r] > 0:  # Voxelyze's dt is still 0 during the first force update
-                zb = 0.5 * self.params[P_ZB]
-                inv_dt = 1.0 / self.r_dt[r]
-                last = self.l_last[l]
-                v = (P - vec3(last[0], last[1], last[2])) * inv_dt
-                w1 = (A1 - vec3(last[3], last[4], last[5])) * inv_dt
-                w2 = (A2 - vec3(last[6], last[7], last[8])) * inv_dt
-                # pair[k, 5:10] = 2 sqrt(a1 m1), 2 sqrt(b1 m1), 2 sqrt(b2 fm1), 2 sqrt(a2 i1), 2 sqrt(b3 i1)
-                # pair[k, 10:15] the same for voxel 2
-                ca1, cb1, cb2, ca2, cb3 = self.pair[k, 5], self.pair[k, 6], self.pair[k, 7], self.pair[k, 8], self.pair[k, 9]
-                F1 += zb * vec3(ca1 * v[0], cb1 * v[1] - cb2 * (w1[2] + w2[2]), cb1 * v[2] + cb2 * (w1[1] + w2[1]))
-                M1 += 0.5 * zb * vec3(-ca2 * (w2[0] - w1[0]), cb2 * v[2] + cb3 * (2 * w1[1] + w2[1]),
-                                      -cb2 * v[1] + cb3 * (2 * w1[2] + w2[2]))
-                da1, db1, db2, da2, db3 = self.pair[k, 10], self.pair[k, 11], self.pair[k, 12], self.pair[k, 13], self.pair[k, 14]
-                F2 += zb * vec3(-da1 * v[0], -db1 * v[1] + db2 * (w1[2] + w2[2]), -db1 * v[2] - db2 * (w1[1] + w2[1]))
-                M2 += 0.5 * zb * vec3(da2 * (w2[0] - w1[0]), db2 * v[2] + db3 * (w1[1] + 2 * w2[1]),
-                                      -db2 * v[1] + db3 * (w1[2] + 2 * w2[2]))
-            self.l_last[l] = ti.Vector([P[0], P[1], P[2], A1[0], A1[1], A1[2], A2[0], A2[1], A2[2]], dt=ti.f64)
-
-        F1 = from_x(axis, rot_inv(total_rot, F1))
-        F2 = from_x(axis, rot_inv(total_rot, F2))
-        M1 = from_x(axis, rot_inv(total_rot, M1))
-        M2 = from_x(axis, rot_inv(total_rot, M2))
-        self.l_out[l, 0] = ti.Vector([F1[0], F1[1], F1[2], M1[0], M1[1], M1[2]], dt=ti.f64)
-        self.l_out[l, 1] = ti.Vector([F2[0], F2[1], F2[2], M2[0], M2[1], M2[2]], dt=ti.f64)
-
-    @ti.func
-    def _stress(self, k, strain):
-        """Axial stress of a link (Voxelyze UpdateBondStrain, linear materials).
-
-        A mixed link splits its strain between the two materials until their stresses agree
-        (at most three refinements), which for linear materials is E_link = 2 E1 E2 / (E1 + E2).
+        The packet is straight-line code (gathers, selects, few branches) so that LLVM can turn
+        it into SIMD; dummy lanes (padding: voxel 0 twice) compute harmless values.
         """
-        e1, e2 = self.pair[k, 16], self.pair[k, 17]
-        stress = e1 * strain
-        if e1 != e2:
-            s1 = strain
-            s2 = strain
-            st1 = e1 * s1
-            st2 = e2 * s2
-            count = 0
-            while ti.abs(st1 - st2) > ti.abs(st1 + st2) * 0.0005 and count < 3:
-                s1 = 2 * st2 / (st1 + st2) * s1
-                s2 = 2 * st1 / (st1 + st2) * s2
-                st1 = e1 * s1
-                st2 = e2 * s2
-                count += 1
-            stress = (st1 + st2) / 2
-        return stress
+        W = ti.static(LANES)
+        base = k * W
+        rob = ti.Vector([self.l_robot[base + j] for j in ti.static(range(W))], dt=ti.i32)
+        rix = ti.max(rob, 0)
+        act = ti.Vector([self.r_active[rix[j]] for j in ti.static(range(W))], dt=ti.i32) & (rob >= 0)
+        if act.any():
+            va = [self.pose[self.l_a[base + j]] for j in ti.static(range(W))]
+            vb = [self.pose[self.l_b[base + j]] for j in ti.static(range(W))]
+            pa = [lanes([va[j][c] for j in ti.static(range(W))]) for c in ti.static(range(8))]
+            pb = [lanes([vb[j][c] for j in ti.static(range(W))]) for c in ti.static(range(8))]
+            kp = [self.l_pair[base + j] for j in ti.static(range(W))]
+            con = [lanes([self.pair[kp[j], c] for j in ti.static(range(W))]) for c in ti.static(range(10))]
+            inv_dt = lanes([self.r_inv_dt[rix[j]] for j in ti.static(range(W))])
+            damp = ti.Vector([self.r_steps[rix[j]] for j in ti.static(range(W))], dt=ti.i32) > 0
+            small = ti.Vector([self.l_small[base + j] for j in ti.static(range(W))], dt=ti.i32)
+
+            rel = lanes_.to_x(axis, lanes_.sub3((pb[0], pb[1], pb[2]), (pa[0], pa[1], pa[2])))
+            q1 = lanes_.to_x_quat(axis, (pa[3], pa[4], pa[5], pa[6]))
+            q2 = lanes_.to_x_quat(axis, (pb[3], pb[4], pb[5], pb[6]))
+            p = lanes_.rot_inv(q1, rel)  # voxel 2 seen from voxel 1, link along +x
+            nq2 = lanes_.conj_mul(q1, q2)  # voxel 2's orientation relative to voxel 1
+            nom = 0.5 * (pa[7] + pb[7])  # rest length
+
+            # Voxelyze's switch between small- and large-angle formulas, with hysteresis on
+            # turn = (|y| + |z|) / x and extension x / rest length (written without dividing)
+            px, lat = p[0], ti.abs(p[2]) + ti.abs(p[1])
+            turn_ok = ((px > 0) & (lat < SA_BOND_BEND_RAD * px)) | (px < 0)
+            to_small = (small == 0) & (nq2[0] > SMALL_ANGLE_W) & turn_ok & (px < SA_BOND_EXT_PERC * nom)
+            turn_big = ((px > 0) & (lat > HYSTERESIS * SA_BOND_BEND_RAD * px)) | ((px == 0) & (lat > 0))
+            to_large = (small == 1) & ((nq2[0] > SMALLISH_ANGLE_W) == 0 | turn_big
+                                       | (px > HYSTERESIS * SA_BOND_EXT_PERC * nom))
+            changed = to_small | to_large
+            small = ti.select(to_small, 1, ti.select(to_large, 0, small))
+
+            # small-angle formula: the link frame is voxel 1's, so its end rotation is zero
+            A1x, A1y, A1z = lanes(0.0), lanes(0.0), lanes(0.0)
+            A2x, A2y, A2z = lanes_.small_rotation_vector(nq2)
+            P0, P1, P2 = px - nom, p[1], p[2]  # voxel 2's displacement from rest, link frame
+            r0, r1, r2, r3 = q1[0], -q1[1], -q1[2], -q1[3]  # world (axis-permuted) -> link frame
+            if (small == 0).any():
+                # large-angle formula: the link frame follows the line between the voxels
+                align = lanes_.from_angle_to_pos_x(p, SMALL_ANGLE_RAD, COS_DISCARD)
+                tr = lanes_.qmul(align, (q1[0], -q1[1], -q1[2], -q1[3]))
+                a1 = lanes_.rotation_vector(align, SLTHRESH_ACOS2SQRT)
+                a2 = lanes_.rotation_vector(lanes_.qmul(tr, q2), SLTHRESH_ACOS2SQRT)
+                length = ti.sqrt(rel[0] * rel[0] + rel[1] * rel[1] + rel[2] * rel[2])
+                big = small == 0
+                P0 = ti.select(big, length - nom, P0)
+                P1 = ti.select(big, 0.0, P1)
+                P2 = ti.select(big, 0.0, P2)
+                A1x, A1y, A1z = ti.select(big, a1[0], A1x), ti.select(big, a1[1], A1y), ti.select(big, a1[2], A1z)
+                A2x, A2y, A2z = ti.select(big, a2[0], A2x), ti.select(big, a2[1], A2y), ti.select(big, a2[2], A2z)
+                r0, r1, r2, r3 = ti.select(big, tr[0], r0), ti.select(big, tr[1], r1), ti.select(big, tr[2], r2), \
+                    ti.select(big, tr[3], r3)
+
+            strain = P0 / L
+            e, a2, b1, b2, b3 = con[0], con[1], con[2], con[3], con[4]
+            # beam equations (Voxelyze's 12x12 stiffness matrix: the forces on voxel 1, the
+            # moments on both); a mixed link's stress is E_link * strain, what Voxelyze's
+            # per-material strain split converges to
+            F1x = e * strain * (L * L)
+            F1y = b1 * P1 - b2 * (A1z + A2z)
+            F1z = b1 * P2 + b2 * (A1y + A2y)
+            M1x = a2 * (A1x - A2x)
+            M1y = b2 * P2 + b3 * (2 * A1y + A2y)
+            M1z = -b2 * P1 + b3 * (2 * A1z + A2z)
+            M2x = a2 * (A2x - A1x)
+            M2y = b2 * P2 + b3 * (A1y + 2 * A2y)
+            M2z = -b2 * P1 + b3 * (A1z + 2 * A2z)
+
+            # bond damping from finite-difference velocities in the link frame; Voxelyze skips
+            # it on the step a link changes formula and on the very first step (dt still 0)
+            last = [self.l_last[k, c] for c in ti.static(range(9))]
+            keep = changed == 0
+            on = ti.cast(keep & damp, ti.f64)
+            zb = 0.5 * self.params[P_ZB]
+            vx, vy, vz = (P0 - last[0]) * inv_dt, (P1 - last[1]) * inv_dt, (P2 - last[2]) * inv_dt
+            w1x, w1y, w1z = (A1x - last[3]) * inv_dt, (A1y - last[4]) * inv_dt, (A1z - last[5]) * inv_dt
+            w2x, w2y, w2z = (A2x - last[6]) * inv_dt, (A2y - last[7]) * inv_dt, (A2z - last[8]) * inv_dt
+            # 2 sqrt(a1 m), 2 sqrt(b1 m), 2 sqrt(b2 m L / 2), 2 sqrt(a2 I), 2 sqrt(b3 I)
+            ca1, cb1, cb2, ca2, cb3 = con[5], con[6], con[7], con[8], con[9]
+            zf = zb * on
+            F1x += zf * (ca1 * vx)
+            F1y += zf * (cb1 * vy - cb2 * (w1z + w2z))
+            F1z += zf * (cb1 * vz + cb2 * (w1y + w2y))
+            zm = 0.5 * zb * on
+            dw = w2x - w1x
+            M1x += zm * (-ca2 * dw)
+            M1y += zm * (cb2 * vz + cb3 * (2 * w1y + w2y))
+            M1z += zm * (-cb2 * vy + cb3 * (2 * w1z + w2z))
+            M2x += zm * (ca2 * dw)
+            M2y += zm * (cb2 * vz + cb3 * (w1y + 2 * w2y))
+            M2z += zm * (-cb2 * vy + cb3 * (w1z + 2 * w2z))
+            now = (P0, P1, P2, A1x, A1y, A1z, A2x, A2y, A2z)
+            for c in ti.static(range(9)):
+                self.l_last[k, c] = ti.select(keep, now[c], last[c])
+
+            # back to the world; the force on voxel 2 is -F1 exactly, since both voxels have
+            # the same mass and so the same damping terms
+            R = lanes_.inv_rotation_matrix((r0, r1, r2, r3))
+            F1 = lanes_.from_x(axis, lanes_.mat_vec(R, (F1x, F1y, F1z)))
+            M1 = lanes_.from_x(axis, lanes_.mat_vec(R, (M1x, M1y, M1z)))
+            M2 = lanes_.from_x(axis, lanes_.mat_vec(R, (M2x, M2y, M2z)))
+            out = (F1[0], F1[1], F1[2], M1[0], M1[1], M1[2], M2[0], M2[1], M2[2])
+            for c in ti.static(range(9)):
+                self.l_out[k, c] = out[c]
+            for j in ti.static(range(W)):
+                self.l_small[base + j] = small[j]
+            bad = (strain > self.params[P_DIVSTRAIN]) & act
+            for j in ti.static(range(W)):
+                if bad[j] or (act[j] and not is_finite(strain[j])):
+                    self.r_diverged[rob[j]] = 1
 
     @ti.func
     def _voxel(self, i, r, L):
@@ -469,18 +521,22 @@ class Engine:
         pos = pose.xyz
         q = vec4(pose[3], pose[4], pose[5], pose[6])
         scale = pose[7]
-        vel = self.vel[i]
         linmom = self.linmom[i]
+        vel = linmom * self.mat[m, 11]  # Voxelyze's Vel, as computed at the end of the last step
 
         F = -self.params[P_ZS] * vel * c_m
         Mt = vec3(0.0, 0.0, 0.0)
         slots = self.v_slot[i]
-        for s in ti.static(range(6)):
+        for s in ti.static(range(6)):  # +x, -x, +y, -y, +z, -z; a missing link reads the zero packet
             l = slots[s]
-            if l >= 0:
-                o = self.l_out[l, s % 2]
-                F += vec3(o[0], o[1], o[2])
-                Mt -= vec3(o[3], o[4], o[5])
+            kk, lane = l // LANES, l % LANES
+            f = vec3(self.l_out[kk, 0][lane], self.l_out[kk, 1][lane], self.l_out[kk, 2][lane])
+            if ti.static(s % 2 == 0):  # voxel 1 of this link
+                F += f
+                Mt -= vec3(self.l_out[kk, 3][lane], self.l_out[kk, 4][lane], self.l_out[kk, 5][lane])
+            else:
+                F -= f
+                Mt -= vec3(self.l_out[kk, 6][lane], self.l_out[kk, 7][lane], self.l_out[kk, 8][lane])
 
         for c in range(self.v_ncand[i]):  # contacts, partners in ascending order as in Voxelyze
             j = self.v_cand[i, c]
@@ -505,10 +561,9 @@ class Engine:
                     if ti.sqrt(F[0] * F[0] + F[1] * F[1]) < self.mat[m, 4] * normal:
                         static = 1
                 else:
-                    if d_fric * dt < mass * surface_speed:
-                        angle = ti.atan2(vel[1], vel[0])
-                        Ff[0] += -(ti.cos(angle) * d_fric)
-                        Ff[1] += -(ti.sin(angle) * d_fric)
+                    if d_fric * dt < mass * surface_speed:  # kinetic friction against the sliding
+                        Ff[0] -= vel[0] / surface_speed * d_fric
+                        Ff[1] -= vel[1] / surface_speed * d_fric
                     else:
                         static = 1
                         linmom[0] = 0.0
@@ -518,29 +573,29 @@ class Engine:
                 F[0] = 0.0
                 F[1] = 0.0
 
-        mass_inv = self.mat[m, 11]
-        inertia_inv = 1.0 / inertia
-        linmom += F * dt
-        pos += linmom * (dt * mass_inv)
-
-        angmom = self.angmom[i] + Mt * dt
-        angmom *= 1.0 - 10.0 * self.params[P_ZS] * inertia_inv * c_i * dt
-        w = angmom * inertia_inv
-        spin = qmul(0.5 * vec4(0.0, w[0], w[1], w[2]), q)
-        q += spin * dt
-        ln = ti.sqrt(q[1] * q[1] + q[2] * q[2] + q[3] * q[3] + q[0] * q[0])
-        if ln != 0:
-            q *= 1.0 / ln
-        if q[0] >= 1.0:
-            q = vec4(1.0, 0.0, 0.0, 0.0)
+        mass_inv, inertia_inv = self.mat[m, 11], self.mat[m, 12]
+        angmom = self.angmom[i]
+        if self.v_fixed[i]:  # a clamped voxel (Voxelyze fixed region): no motion, no momentum
+            linmom = vec3(0.0, 0.0, 0.0)
+            angmom = vec3(0.0, 0.0, 0.0)
+        else:
+            linmom += F * dt
+            pos += linmom * (dt * mass_inv)
+            angmom += Mt * dt
+            angmom *= 1.0 - 10.0 * self.params[P_ZS] * inertia_inv * c_i * dt
+            w = angmom * inertia_inv
+            spin = qmul(0.5 * vec4(0.0, w[0], w[1], w[2]), q)
+            q += spin * dt
+            ln = ti.sqrt(q[1] * q[1] + q[2] * q[2] + q[3] * q[3] + q[0] * q[0])
+            if ln != 0:
+                q *= 1.0 / ln
+            if q[0] >= 1.0:
+                q = vec4(1.0, 0.0, 0.0, 0.0)
 
         # rest size: Voxelyze actuates with CTE * T(t) and refuses to grow past max_scale or
         # shrink past min_scale (a voxel then keeps its last size)
         nominal = L
-        ctrl = 0.0
-        if self.params[P_ACT] > 0 and t >= self.params[P_SETTLE]:
-            ctrl = self.params[P_TEMP_AMP] * ti.sin(TWO_PI_F32 * (t / self.params[P_PERIOD])) * self.mat[m, 3]
-        new_scale = ctrl * nominal + nominal
+        new_scale = self.r_act[r] * self.mat[m, 3] * nominal + nominal
         if new_scale < scale and new_scale < self.params[P_MINS] * nominal:
             new_scale = scale
         if new_scale > scale and new_scale > self.params[P_MAXS] * nominal:
@@ -549,7 +604,6 @@ class Engine:
         self.pose_new[i] = ti.Vector([pos[0], pos[1], pos[2], q[0], q[1], q[2], q[3], new_scale], dt=ti.f64)
         self.linmom[i] = linmom
         self.angmom[i] = angmom
-        self.vel[i] = linmom * mass_inv
 
 
 # --- host side: tables and loading ----------------------------------------------------------
@@ -560,7 +614,7 @@ def _tables(config):
 
     L = config.voxel_size
     base = material_table(config)  # E, density, nu, cte, mu_s, mu_k, mass, inertia
-    mat = np.zeros((5, 12))
+    mat = np.zeros((5, 13))
     mat[:, :8] = base
     E, mass, inertia = base[:, 0], base[:, 6], base[:, 7]
     mat[:, 8] = 2 * np.sqrt(mass * E * L)  # critical damping of a voxel's linear motion
@@ -568,6 +622,9 @@ def _tables(config):
     mat[:, 10] = 2 * E * L  # floor contact stiffness (half a voxel in compression)
     with np.errstate(divide="ignore"):
         mat[:, 11] = np.where(mass > 0, 1 / np.where(mass > 0, mass, 1), 0)
+        mat[:, 12] = np.where(inertia > 0, 1 / np.where(inertia > 0, inertia, 1), 0)
+    if len(set(mass[1:])) != 1:
+        raise ValueError("the link kernel assumes every material has the same density")
 
     pair = np.zeros((25, 18))
     for i in range(5):
@@ -609,8 +666,8 @@ def _params(config):
     return p
 
 
-def _padded(a, n, dtype):
-    out = np.zeros((n,) + a.shape[1:], dtype=dtype)
+def _padded(a, n, dtype, fill=0):
+    out = np.full((n,) + a.shape[1:], fill, dtype=dtype)
     out[: len(a)] = a
     return out
 
@@ -625,6 +682,9 @@ def load(engine: Engine, batch, config) -> None:
     R, N, B, S = engine.cap_robots, engine.cap_voxels, engine.cap_links, engine.cap_surface
     i32 = np.int32
     engine.r_dt.from_numpy(_padded(batch.dt, R, np.float64))
+    with np.errstate(divide="ignore"):
+        inv = np.where(batch.dt > 0, 1.0 / np.where(batch.dt > 0, batch.dt, 1.0), 0.0)
+    engine.r_inv_dt.from_numpy(_padded(inv, R, np.float64))
     engine.r_vstart.from_numpy(_padded(batch.vox_start, R, i32))
     engine.r_vcount.from_numpy(_padded(batch.vox_count, R, i32))
     engine.r_sstart.from_numpy(_padded(batch.surf_start, R, i32))
@@ -632,8 +692,10 @@ def load(engine: Engine, batch, config) -> None:
     engine.v_robot.from_numpy(_padded(batch.robot, N, i32))
     engine.v_mat.from_numpy(_padded(batch.material, N, i32))
     engine.v_cell.from_numpy(_padded(batch.cell, N, i32))
-    engine.v_slot.from_numpy(_padded(batch.link_slot, N, i32))
+    zero = batch.n_links  # a missing link reads the packet past the last one, kept at zero
+    engine.v_slot.from_numpy(_padded(np.where(batch.link_slot >= 0, batch.link_slot, zero), N, i32))
     engine.v_surface.from_numpy(_padded(batch.surface, N, i32))
+    engine.v_fixed.from_numpy(_padded(batch.fixed, N, i32))
     engine.v_nearby.from_numpy(_padded(batch.nearby, N, np.uint64))
     pose = np.zeros((N, 8))
     pose[: batch.n_voxels, :3] = batch.position
@@ -641,8 +703,15 @@ def load(engine: Engine, batch, config) -> None:
     pose[: batch.n_voxels, 7] = config.voxel_size
     engine.pose.from_numpy(pose)
     engine.surf_list.from_numpy(_padded(batch.surf_list, S, i32))
-    engine.l_a.from_numpy(_padded(batch.link_a, B, i32))
-    engine.l_b.from_numpy(_padded(batch.link_b, B, i32))
-    engine.l_axis.from_numpy(_padded(batch.link_axis, B, i32))
+    engine.l_robot.from_numpy(_padded(batch.link_robot, B, i32, fill=-1))
+    engine.l_a.from_numpy(_padded(np.maximum(batch.link_a, 0), B, i32))  # padding links: voxel 0 twice
+    engine.l_b.from_numpy(_padded(np.maximum(batch.link_b, 0), B, i32))
+    engine.axis_start.from_numpy(batch.axis_start.astype(i32))
     engine.l_pair.from_numpy(_padded(batch.link_pair, B, i32))
     engine.reset_state()
+    if any(config.initial_velocity):
+        mass = _tables(config)[0][:, 6]
+        lin = np.zeros((N, 3))
+        lin[: batch.n_voxels] = np.asarray(config.initial_velocity) * mass[batch.material][:, None]
+        lin[: batch.n_voxels][batch.fixed.astype(bool)] = 0.0
+        engine.linmom.from_numpy(lin)

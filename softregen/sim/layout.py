@@ -4,7 +4,7 @@ All robots of one ``simulate`` call share one voxel array and one link array; a 
 its robot, its material, its lattice cell and its up-to-six links in a fixed direction order
 (+x, -x, +y, -y, +z, -z, Voxelyze's BondDir order), so forces can be gathered per voxel
 without atomics. Voxels are numbered robot by robot in Voxelyze's raster order (x fastest,
-then y, then z) and links in Voxelyze's creation order (per voxel: +x, +y, +z).
+then y, then z); links are grouped by axis.
 
 Self-collision needs, per voxel, the set of voxels within three bond hops (Voxelyze excludes
 those from contact: ``CalcNearby(CollisionHorizon * 1.5)``). A path of at most three face
@@ -30,6 +30,8 @@ DIRECTIONS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], 
 # says whether the cell at NEARBY_OFFSETS[i] is a voxel within three bond hops.
 NEARBY_OFFSETS = np.array(sorted((o for o in product(range(-3, 4), repeat=3) if 1 <= sum(map(abs, o)) <= 3),
                                  key=lambda o: (sum(map(abs, o)), o)), dtype=np.int64)
+LANES = 4  # links per packet of the link kernel (one AVX2 register of float64)
+
 NEARBY_INDEX = np.full((7, 7, 7), -1, dtype=np.int32)  # [dx+3, dy+3, dz+3] -> bit, or -1
 for _i, (_dx, _dy, _dz) in enumerate(NEARBY_OFFSETS):
     NEARBY_INDEX[_dx + 3, _dy + 3, _dz + 3] = _i
@@ -55,13 +57,16 @@ class Batch:
     position: np.ndarray  # (N, 3) float64 initial centre, m
     link_slot: np.ndarray  # (N, 6) int32 link index per direction, -1 where no neighbour
     surface: np.ndarray  # (N,) int32, 1 if any face is exposed
+    fixed: np.ndarray  # (N,) int32, 1 for a clamped voxel
     nearby: np.ndarray  # (N,) uint64 bitmask over NEARBY_OFFSETS
     surf_list: np.ndarray  # (S,) int32 surface voxels, robot by robot, ascending
     # per link
-    link_a: np.ndarray  # (B,) int32 voxel on the negative side ("voxel 1")
-    link_b: np.ndarray  # (B,) int32 voxel on the positive side ("voxel 2")
+    link_a: np.ndarray  # (B,) int32 voxel on the negative side ("voxel 1"), -1 for padding
+    link_b: np.ndarray  # (B,) int32 voxel on the positive side ("voxel 2"), -1 for padding
     link_axis: np.ndarray  # (B,) int32 0 x, 1 y, 2 z
+    axis_start: np.ndarray  # (4,) int32: links of axis k are axis_start[k]:axis_start[k+1]
     link_pair: np.ndarray  # (B,) int32 material pair index a_mat * 5 + b_mat
+    link_robot: np.ndarray  # (B,) int32 robot of the link, -1 for padding
 
 
 def material_table(config: SimConfig) -> np.ndarray:
@@ -109,8 +114,12 @@ def _nearby_masks(occ: np.ndarray) -> np.ndarray:
     return mask
 
 
-def pack(morphologies: list[np.ndarray], config: SimConfig) -> Batch:
-    """Lay out validated morphologies ``m[z, y, x]`` as one batch."""
+def pack(morphologies: list[np.ndarray], config: SimConfig, fixed=None) -> Batch:
+    """Lay out validated morphologies ``m[z, y, x]`` as one batch.
+
+    ``fixed``: optional per-robot boolean arrays of the morphologies' shapes (or None) marking
+    clamped voxels.
+    """
     R = len(morphologies)
     L = config.voxel_size
     mat = material_table(config)
@@ -145,22 +154,37 @@ def pack(morphologies: list[np.ndarray], config: SimConfig) -> Batch:
     for d, (dx, dy, dz) in enumerate(DIRECTIONS):
         neighbour[:, d] = index[r_idx, z_idx + dz, y_idx + dy, x_idx + dx]
     surface = (neighbour < 0).any(axis=1).astype(np.int32)
+    clamp = np.zeros(grid.shape, dtype=bool)
+    for r, f in enumerate(fixed or []):
+        if f is not None:
+            z, y, x = morphologies[r].shape
+            clamp[r, pad:pad + z, pad:pad + y, pad:pad + x] = np.asarray(f, dtype=bool)
+    fixed_vox = clamp[r_idx, z_idx, y_idx, x_idx].astype(np.int32)
 
-    # Links in Voxelyze's creation order: voxel by voxel, then +x, +y, +z.
-    pos_dirs = neighbour[:, [0, 2, 4]]  # (N, 3)
-    has = pos_dirs >= 0
-    link_a = np.repeat(np.arange(N), 3)[has.ravel()]
-    link_b = pos_dirs.ravel()[has.ravel()]
-    link_axis = np.tile(np.arange(3), N)[has.ravel()]
-    B = len(link_a)
-    link_id = np.full((N, 3), -1, dtype=np.int64)
-    link_id[has] = np.arange(B)
-    link_slot = np.full((N, 6), -1, dtype=np.int32)
+    # Links grouped by axis (all x links, then y, then z; voxel order within each group) so
+    # the kernels can treat the axis as a compile-time constant, and each group padded with
+    # dummy links (voxels -1) to a whole number of LANES-wide packets for the link kernel.
+    link_a, link_b, link_axis = [], [], []
     for axis in range(3):
-        link_slot[:, 2 * axis] = link_id[:, axis]  # this voxel is voxel 1 (negative side)
-        on_axis = np.flatnonzero(link_axis == axis)
-        link_slot[link_b[on_axis], 2 * axis + 1] = on_axis  # ...and voxel 2 of its -axis link
-    link_pair = (material[link_a] * NUM_CELL_TYPES + material[link_b]).astype(np.int32)
+        has = neighbour[:, 2 * axis] >= 0
+        pad = -int(has.sum()) % LANES
+        link_a.append(np.r_[np.flatnonzero(has), np.full(pad, -1)])
+        link_b.append(np.r_[neighbour[has, 2 * axis], np.full(pad, -1)])
+        link_axis.append(np.full(len(link_a[-1]), axis))
+    axis_start = np.cumsum([0] + [len(a) for a in link_a]).astype(np.int32)
+    link_a, link_b, link_axis = (np.concatenate(v).astype(np.int64) for v in (link_a, link_b, link_axis))
+    real = link_a >= 0
+    B = len(link_a)
+    link_slot = np.full((N, 6), -1, dtype=np.int32)
+    ids = np.arange(B)
+    for axis in range(3):
+        on = np.zeros(B, bool)
+        on[axis_start[axis]:axis_start[axis + 1]] = True
+        on &= real
+        link_slot[link_a[on], 2 * axis] = ids[on]  # voxel 1 of its +axis link
+        link_slot[link_b[on], 2 * axis + 1] = ids[on]  # voxel 2 of its -axis link
+    link_pair = np.where(real, material[link_a] * NUM_CELL_TYPES + material[link_b], 0).astype(np.int32)
+    link_robot = np.where(real, robot[link_a], -1).astype(np.int32)
 
     nearby = _nearby_masks(occ)[r_idx, z_idx, y_idx, x_idx] if N else np.zeros(0, np.uint64)
 
@@ -174,10 +198,11 @@ def pack(morphologies: list[np.ndarray], config: SimConfig) -> Batch:
     # k = E_link * L. A robot without links uses k = E * L of its stiffest voxel (Voxelyze
     # would use E alone there, a 30x smaller step for a lone voxel; see simulate's docs).
     freq2 = np.zeros(R)
-    if B:
-        m_a, m_b = mat[material[link_a], 6], mat[material[link_b], 6]
-        k = k_link[link_pair]
-        np.maximum.at(freq2, robot[link_a], np.maximum(k / m_a, k / m_b))
+    if real.any():
+        a, b = link_a[real], link_b[real]
+        m_a, m_b = mat[material[a], 6], mat[material[b], 6]
+        k = k_link[link_pair[real]]
+        np.maximum.at(freq2, robot[a], np.maximum(k / m_a, k / m_b))
     if N:
         lone = np.zeros(R)
         np.maximum.at(lone, robot, mat[material, 0] * L / mat[material, 6])
@@ -191,7 +216,8 @@ def pack(morphologies: list[np.ndarray], config: SimConfig) -> Batch:
         n_robots=R, n_voxels=N, n_links=B,
         vox_start=vox_start, vox_count=vox_count, surf_start=surf_start, surf_count=surf_count, dt=dt,
         robot=robot, material=material, cell=cell, position=position, link_slot=link_slot,
-        surface=surface, nearby=nearby.astype(np.uint64), surf_list=surf_ids,
+        surface=surface, fixed=fixed_vox, nearby=nearby.astype(np.uint64), surf_list=surf_ids,
         link_a=link_a.astype(np.int32), link_b=link_b.astype(np.int32),
-        link_axis=link_axis.astype(np.int32), link_pair=link_pair,
+        link_axis=link_axis.astype(np.int32), axis_start=axis_start, link_pair=link_pair,
+        link_robot=link_robot,
     )

@@ -1,0 +1,113 @@
+"""Throughput of softregen.sim: voxel-steps per second, generation wall times, memory, compile time.
+
+* the 100 bodies of the two 3D reference files (3D and 3D legged) as one batch, 0.55 s each
+  (the paper's 3D setting; target >= 2e7 voxel-steps/s on the 2-core development machine,
+  25x Voxelyze's 7.8e5 on one core);
+* one 3D generation: 100 robots for 0.55 s (the same bodies);
+* one 2D generation: 300 sheets for 1.25 s, drawn with replacement from the 2D reference files
+  (seeded), with and without ``settle_early``;
+* peak resident memory of the process, and taichi's compile time (first call of each kernel
+  set).
+
+    python bench/sim_throughput.py [--quick] [--json] [--arch cpu|cuda]
+
+``--quick`` shortens every run to 0.1 s of simulated time (for a smoke test); voxel-steps/s is
+then still meaningful, generation times are not.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from softregen.morphology import from_layers  # noqa: E402
+
+
+def bodies(name: str):
+    data = json.loads((ROOT / "reference" / "voxelyze" / f"voxelyze_{name}_calibration.json").read_text())
+    return [from_layers(r["layers"], r["shape_zyx"]) for r in data["robots"]]
+
+
+def peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def timed(ms, cfg):
+    from softregen.sim import simulate
+
+    t0, c0 = time.perf_counter(), time.process_time()
+    res = simulate(ms, cfg)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return res, wall, cpu
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="0.1 s runs (smoke test)")
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--arch", default=None, help="taichi arch (default: SOFTREGEN_ARCH or cpu)")
+    args = ap.parse_args(argv)
+    if args.arch:
+        os.environ["SOFTREGEN_ARCH"] = args.arch
+
+    from softregen.sim import SimConfig, init_taichi
+
+    t0 = time.perf_counter()
+    arch = init_taichi()
+    init_s = time.perf_counter() - t0
+    short = {"sim_time": 0.1, "settle_time": 0.05} if args.quick else {}
+    out = {"arch": arch, "cpu_count": os.cpu_count(), "taichi_init_s": init_s, "quick": args.quick}
+
+    three = bodies("3d") + bodies("3d_legged")
+    cfg3 = SimConfig.paper_3d(**short)
+    # First call compiles the kernels (reported separately), then the measured run.
+    res, wall, _ = timed(three[:2], cfg3)
+    out["compile_s"] = res.compile_s
+    res, wall, cpu = timed(three, cfg3)
+    out["3d_batch"] = {"robots": len(three), "voxels": int(res.voxels.sum()), "voxel_steps": res.voxel_steps,
+                       "max_steps": int(res.steps.max()), "wall_s": wall, "cpu_s": cpu,
+                       "voxel_steps_per_s": res.voxel_steps / wall,
+                       "voxel_steps_per_cpu_s": res.voxel_steps / cpu, "diverged": int(res.diverged.sum())}
+    out["3d_generation_s"] = wall  # the 100 reference bodies are one 3D generation (population 100)
+
+    rng = np.random.default_rng(0)
+    two = bodies("2d") + bodies("2d_legged")
+    sheets = [two[i] for i in rng.integers(0, len(two), 300)]
+    for early in (False, True):
+        cfg2 = SimConfig.paper_2d(settle_early=early, **short)
+        res, wall, cpu = timed(sheets, cfg2)
+        out[f"2d_generation{'_settle_early' if early else ''}"] = {
+            "robots": len(sheets), "wall_s": wall, "cpu_s": cpu, "voxel_steps": res.voxel_steps,
+            "voxel_steps_per_s": res.voxel_steps / wall, "compile_s": res.compile_s}
+    out["peak_rss_mb"] = peak_rss_mb()
+
+    if args.json:
+        print(json.dumps(out))
+    else:
+        b = out["3d_batch"]
+        print(f"arch {arch}, {out['cpu_count']} cpus; taichi init {init_s:.2f} s, kernel compile {out['compile_s']:.2f} s")
+        print(f"3D batch: {b['robots']} robots, {b['voxels']} voxels, {b['voxel_steps']:.3g} voxel-steps in "
+              f"{b['wall_s']:.1f} s wall ({b['cpu_s']:.1f} s cpu): {b['voxel_steps_per_s']:.3g} voxel-steps/s "
+              f"(target 2e7), {b['diverged']} diverged")
+        print(f"one 3D generation (100 robots x {cfg3.sim_time} s): {out['3d_generation_s']:.1f} s")
+        for key in ("2d_generation", "2d_generation_settle_early"):
+            g = out[key]
+            print(f"one 2D generation (300 sheets x {SimConfig.paper_2d(**short).sim_time} s"
+                  f"{', settle_early' if 'early' in key else ''}): {g['wall_s']:.1f} s "
+                  f"({g['voxel_steps_per_s']:.3g} voxel-steps/s)")
+        print(f"peak resident memory {out['peak_rss_mb']:.0f} MB")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,66 @@
+"""`softregen simulate` and the locomotion pictures drawn from simulator trajectories."""
+
+from __future__ import annotations
+
+import json
+
+import matplotlib
+import numpy as np
+import pytest
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from softregen import cli, morphology, render  # noqa: E402
+from softregen.sim import SimConfig, simulate  # noqa: E402
+
+
+@pytest.fixture
+def robot_files(tmp_path, l_shape):
+    sheet = np.full((1, 3, 3), 3, np.uint8)
+    a = morphology.save(l_shape, tmp_path / "l.npy")
+    b = morphology.save(sheet, tmp_path / "sheet.vxa")
+    return a, b
+
+
+def test_simulate_prints_one_json_line_per_robot(robot_files, capsys):
+    a, b = robot_files
+    assert cli.main(["simulate", str(a), str(b), "--sim-time", "0.03", "--json"]) == 0
+    rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert [r["file"] for r in rows] == [str(a), str(b)]
+    assert [r["preset"] for r in rows] == ["paper-3d", "paper-2d"]  # auto: sheets are 2D
+    for r in rows:
+        assert {"file", "distance", "fitness", "diverged", "voxels"} <= set(r)
+        assert np.isfinite(r["distance"]) and not r["diverged"]
+    assert rows[0]["voxels"] == int(np.count_nonzero(morphology.load(a)))
+
+
+def test_simulate_matches_the_library_and_writes_gifs(robot_files, tmp_path, capsys):
+    a, _ = robot_files
+    assert cli.main(["simulate", str(a), "--preset", "paper-3d", "--sim-time", "0.03", "--json",
+                     "--gif", str(tmp_path / "gifs")]) == 0
+    row = json.loads(capsys.readouterr().out)
+    res = simulate([morphology.load(a)], SimConfig.paper_3d(sim_time=0.03))
+    assert row["distance"] == pytest.approx(res.distance[0], rel=1e-12)
+    assert (tmp_path / "gifs" / "l.gif").stat().st_size > 0
+
+
+def test_simulate_reports_bad_robots_without_a_traceback(tmp_path, capsys):
+    bad = tmp_path / "bad.npy"
+    np.save(bad, np.zeros((7, 7), np.uint8))
+    assert cli.main(["simulate", str(bad)]) == 2
+    assert "error" in capsys.readouterr().err
+    assert cli.main(["simulate", str(tmp_path / "missing.vxa")]) == 2
+
+
+def test_locomotion_strip_and_gif_from_a_trajectory(tmp_path, l_shape):
+    res = simulate([l_shape], SimConfig.paper_3d(sim_time=0.03, settle_time=0.01, record_every=100))
+    tr = res.trajectory[0]
+    fig = plt.figure(figsize=(8, 2))
+    axes = render.locomotion_strip(fig, tr["pos"], l_shape[l_shape > 0], times=tr["t"], n=4)
+    assert len(axes) == 4
+    plt.close(fig)
+    out = render.write_gif(tmp_path / "run.gif", tr["pos"], l_shape[l_shape > 0], times=tr["t"])
+    import imageio.v2 as imageio
+
+    assert len(imageio.mimread(out)) == len(tr["t"])

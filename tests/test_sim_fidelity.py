@@ -1,0 +1,56 @@
+"""softregen.sim against Voxelyze's own results, and over random bodies.
+
+The full comparison (four reference files, Spearman rho and median error) is
+``bench/sim_fidelity.py``; here a few of the reference robots that move most, and a property
+test over random small morphologies.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from softregen.morphology import from_layers
+from softregen.sim import SimConfig, simulate
+
+from conftest import reference_robots
+
+
+def _subset(name, ids):
+    robots = {r["id"]: r for r in reference_robots(name)}
+    picked = [robots[i] for i in ids]
+    return [from_layers(r["layers"], r["shape_zyx"]) for r in picked], \
+        np.array([r["voxelyze"]["NormFinalDist"] for r in picked])
+
+
+@pytest.mark.slow
+def test_small_3d_walkers_travel_as_far_as_in_voxelyze():
+    # three small bodies of the 3D legged file that move far (16-25 voxels, 4-15 voxel lengths)
+    bodies, theirs = _subset("3d_legged", ["3d-legged-11-039", "3d-legged-11-005", "3d-legged-11-001"])
+    res = simulate(bodies, SimConfig.paper_3d())
+    assert not res.diverged.any()
+    np.testing.assert_allclose(res.distance, theirs, rtol=0.15)
+
+
+@pytest.mark.slow
+def test_a_2d_sheet_travels_as_far_as_in_voxelyze():
+    bodies, theirs = _subset("2d_legged", ["2d-legged-21-037"])
+    res = simulate(bodies, SimConfig.paper_2d(settle_early=True))
+    np.testing.assert_allclose(res.distance, theirs, rtol=0.15)
+
+
+bodies = arrays(np.uint8, st.tuples(st.integers(1, 4), st.integers(1, 4), st.integers(1, 4)),
+                elements=st.integers(0, 4))
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(bodies, min_size=1, max_size=4))
+def test_random_bodies_never_crash_or_produce_nan(ms):
+    res = simulate(ms, SimConfig.paper_3d(sim_time=0.03, settle_time=0.01))
+    for arr in (res.distance, res.fitness, res.dt):
+        assert np.isfinite(arr).all()
+    assert not res.diverged.any()
+    assert res.voxels.tolist() == [int(np.count_nonzero(m)) for m in ms]
