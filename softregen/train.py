@@ -52,6 +52,7 @@ class TrainConfig:
     checkpoint_every: int = 250      # training steps between checkpoints
     threads: int = 1                 # torch threads (fixed so that a resumed run reproduces exactly)
     grad_norm: bool = False          # scale each parameter's gradient to unit L2 norm before Adam (not in Algorithm 1)
+    alive_weight: float = 0.0        # weight of an extra MSE(clip(alive, 0, 1), target occupancy) term (not in Algorithm 1)
     nca: NCAConfig = field(default_factory=NCAConfig)  # the network
 
     def __post_init__(self):
@@ -91,12 +92,13 @@ class TrainConfig:
 # --- loss ------------------------------------------------------------------------------------
 
 def per_sample_loss(state: torch.Tensor, target: torch.Tensor, *, num_types: int = 5,
-                    iou: str = "argmax") -> dict:
+                    iou: str = "argmax", alive_weight: float = 0.0) -> dict:
     """Loss terms per batch member for a (B, Z, Y, X, C) state and a (Z, Y, X) long target.
 
     Returns a dict of (B,) tensors: ``ce_filled`` (mean CE over the target's non-empty cells),
     ``ce_empty`` (mean CE over its empty cells), ``iou`` (1 - IoU of the non-empty cells) and
-    ``loss`` = 0.5 ce_filled + 0.5 ce_empty + iou.
+    ``loss`` = 0.5 ce_filled + 0.5 ce_empty + iou (+ ``alive_weight`` times the mean squared
+    error of the clipped alive channel against the target's occupancy, when asked for).
     """
     B = state.shape[0]
     logits = state[..., :num_types].reshape(B, -1, num_types)
@@ -116,8 +118,11 @@ def per_sample_loss(state: torch.Tensor, target: torch.Tensor, *, num_types: int
             inter = (pred * filled).sum(1)
             union = ((pred + filled) > 0).to(ce.dtype).sum(1)
     iou_term = 1.0 - inter / union.clamp(min=1e-8)
-    return {"ce_filled": ce_filled, "ce_empty": ce_empty, "iou": iou_term,
-            "loss": 0.5 * ce_filled + 0.5 * ce_empty + iou_term}
+    loss = 0.5 * ce_filled + 0.5 * ce_empty + iou_term
+    if alive_weight:
+        alive = state[..., num_types].reshape(B, -1).clamp(0.0, 1.0)
+        loss = loss + alive_weight * (alive - filled).square().mean(1)
+    return {"ce_filled": ce_filled, "ce_empty": ce_empty, "iou": iou_term, "loss": loss}
 
 
 # --- the training run ------------------------------------------------------------------------
@@ -184,7 +189,8 @@ class Trainer:
         idx = self.rng.choice(cfg.pool_size, size=cfg.batch_size, replace=False)
         batch = self.pool[torch.from_numpy(idx)]
         with torch.no_grad():
-            rank = per_sample_loss(batch, self.target, num_types=cfg.nca.num_types, iou=cfg.iou)["loss"]
+            rank = per_sample_loss(batch, self.target, num_types=cfg.nca.num_types, iou=cfg.iou,
+                                   alive_weight=cfg.alive_weight)["loss"]
         order = torch.argsort(rank, descending=True, stable=True)
         batch, idx = batch[order], idx[order.numpy()]
         batch[0] = seed_state(self.shape, cfg.nca, generator=self.gen)
@@ -193,7 +199,8 @@ class Trainer:
             batch[i] = damage.apply(batch[i], mask)
         nca_steps = int(self.rng.integers(cfg.min_steps, cfg.max_steps + 1))
         out = self.model(batch, nca_steps, generator=self.gen)
-        terms = per_sample_loss(out, self.target, num_types=cfg.nca.num_types, iou=cfg.iou)
+        terms = per_sample_loss(out, self.target, num_types=cfg.nca.num_types, iou=cfg.iou,
+                                alive_weight=cfg.alive_weight)
         loss = terms["loss"].mean()
         self.opt.zero_grad(set_to_none=True)
         loss.backward()

@@ -163,3 +163,14 @@ def test_grad_norm_option_trains_and_differs(body, tmp_path):
     a = train.train(body, tmp_path / "a", train.TrainConfig.tiny(steps=3), seed=0)
     b = train.train(body, tmp_path / "b", train.TrainConfig.tiny(steps=3, grad_norm=True), seed=0)
     assert a["steps"] == b["steps"] == 3 and a["final_loss"] != b["final_loss"]
+
+
+def test_alive_weight_adds_a_gradient_on_the_alive_channel(body):
+    t = torch.from_numpy(body.astype(np.int64))
+    x = torch.rand(1, *body.shape, 16, requires_grad=True)
+    g0 = torch.autograd.grad(train.per_sample_loss(x, t)["loss"].sum(), x)[0]
+    g1 = torch.autograd.grad(train.per_sample_loss(x, t, alive_weight=1.0)["loss"].sum(), x)[0]
+    assert (g0[..., 5] == 0).all() and (g1[..., 5] != 0).any()
+    perfect = one_hot_state(body)
+    perfect[..., 5] = torch.from_numpy((body != 0).astype(np.float32))
+    assert float(train.per_sample_loss(perfect, t, alive_weight=1.0)["loss"]) < 1e-6
