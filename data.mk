@@ -23,8 +23,8 @@ data/morphologies/walker.vxa: reference/voxelyze/voxelyze_3d_calibration.json
 # evolve`; each run's best robot is then simulated with its trajectory recorded. The scale is
 # far below the paper's (data/MANIFEST.md says what was run and how long it took).
 EVO := data/evolution
-EVO_2D := $(EVO)/demo_2d_ff_p50_g30_s0 $(foreach s,0 1 2 3,$(foreach n,ff lstm,$(EVO)/2d_$(n)_p30_g20_s$(s)))
-EVO_3D := $(foreach s,0 1 2,$(foreach n,ff lstm,$(EVO)/3d_$(n)_p12_g8_s$(s)))
+EVO_2D := $(EVO)/demo_2d_ff_p50_g30_s0 $(foreach s,0 1 2 3 4 5,$(foreach n,ff lstm,$(EVO)/2d_$(n)_p30_g20_s$(s)))
+EVO_3D := $(foreach s,0 1 2 3,$(foreach n,ff lstm,$(EVO)/3d_$(n)_p12_g8_s$(s)))
 
 .PHONY: evolution-2d evolution-3d
 evolution-2d: $(addsuffix /best_trajectory.npz,$(EVO_2D))
@@ -34,16 +34,18 @@ evolution-3d: $(addsuffix /best_trajectory.npz,$(EVO_3D))
 evo_dim = $(firstword $(subst d_, ,$(notdir $(1))))
 evo_field = $(patsubst $(2)%,%,$(filter $(2)%,$(subst _, ,$(notdir $(1)))))
 
-$(EVO)/%/final_population.npz:
+# A run's best_trajectory.npz exists only once its evolution finished: `softregen evolve`
+# resumes a stopped run (and does nothing for a finished one), then the best robot is
+# simulated with its trajectory recorded.
+$(EVO)/%/best_trajectory.npz:
 	$(SOFTREGEN) evolve --quiet --dim $(call evo_dim,$*) --network $(word 2,$(subst _, ,$(notdir $*))) \
 	  --population $(call evo_field,$*,p) --generations $(call evo_field,$*,g) --seed $(call evo_field,$*,s) \
 	  --out $(@D)
+	$(SOFTREGEN) grow $(@D) --out $(@D)/best.vxa --trajectory $@
 
 # The longer 2D run of Fig. 3c ("evolution works"), named apart from the ff-vs-lstm runs.
-$(EVO)/demo_2d_ff_p50_g30_s0/final_population.npz:
+$(EVO)/demo_2d_ff_p50_g30_s0/best_trajectory.npz:
 	$(SOFTREGEN) evolve --quiet --dim 2 --network ff --population 50 --generations 30 --seed 0 --out $(@D)
-
-$(EVO)/%/best_trajectory.npz: $(EVO)/%/final_population.npz
 	$(SOFTREGEN) grow $(@D) --out $(@D)/best.vxa --trajectory $@
 
 # --- differentiable regeneration (paper section 4.2; Figs 6-8, Tables 2-3) ---------------
