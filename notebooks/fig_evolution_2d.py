@@ -126,7 +126,7 @@ ax.axhline(random_median, color="tab:orange", ls=":", lw=1, label="median random
 ax.set_xlabel("generation")
 ax.set_ylabel("fitness (voxel lengths)")
 ax.set_title(f"(c) {demo.path.name}", fontsize=10)
-ax.legend(fontsize=7)
+ax.legend(fontsize=7, loc="lower right")
 paper.save_figure(fig, "fig3c_evolution_vs_random_2d")
 pd.DataFrame([{"run": demo.path.name, "random best": random_best, "random median": random_median,
                "evolved best": t["best"].iloc[-1],
