@@ -49,6 +49,7 @@ build/notebooks/fig_growth_nca.ipynb: $(wildcard data/regen/*/eval.json data/reg
 build/notebooks/fig_regeneration.ipynb: $(wildcard data/regen/*/eval.json data/regen/*/model.pt)
 build/notebooks/table_similarity.ipynb: $(wildcard data/regen/*/eval.json)
 build/notebooks/table_locomotion_recovery.ipynb: $(wildcard data/regen/*/eval.json)
+build/notebooks/fig_sim_fidelity.ipynb: $(wildcard data/sim_fidelity/*.json)
 
 test: $(STAMP)
 	$(PY) -m pytest

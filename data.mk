@@ -10,6 +10,7 @@ DATA_TARGETS := data/morphologies/walker.vxa
 DATA_TARGETS += evolution-2d evolution-3d
 DATA_TARGETS += $(foreach b,legged-038 legged-025 walker-047,data/regen/$(b)/eval.json)
 DATA_TARGETS += $(foreach b,legged-038 legged-025 walker-047,data/regen_evolved/$(b)/locomotion.json)
+DATA_TARGETS += data/sim_fidelity/3d.json
 
 .PHONY: all
 all: $(DATA_TARGETS)
@@ -86,3 +87,8 @@ $(REGEN_EVO)/legged-025/locomotion.json: $(LEGGED)
 	$(REGEN_EVOLVE) "$<#3d-legged-11-025" --out $(@D)
 $(REGEN_EVO)/walker-047/locomotion.json: $(BLOBS)
 	$(REGEN_EVOLVE) "$<#3d-1-047" --out $(@D)
+
+# --- simulator fidelity (issue 3): softregen.sim against Voxelyze's own results for the four
+# reference files; one run writes all four JSON files.
+data/sim_fidelity/3d.json: $(wildcard reference/voxelyze/*_calibration.json) $(wildcard softregen/sim/*.py)
+	$(PY) bench/sim_fidelity.py --out $(@D)

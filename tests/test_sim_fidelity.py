@@ -54,3 +54,22 @@ def test_random_bodies_never_crash_or_produce_nan(ms):
         assert np.isfinite(arr).all()
     assert not res.diverged.any()
     assert res.voxels.tolist() == [int(np.count_nonzero(m)) for m in ms]
+
+
+def test_fidelity_figures_are_spearman_and_top_half_median_error():
+    from softregen.sim.reference import fidelity
+
+    theirs = np.array([1.0, 2.0, 3.0, 4.0])
+    ours = np.array([1.5, 2.2, 2.7, 4.0])  # same ranks; top half errors 10 %, 0 %
+    f = fidelity(ours, theirs)
+    assert f["spearman"] == pytest.approx(1.0)
+    assert f["median_rel_err"] == pytest.approx(0.05) and f["n_top"] == 2
+    assert fidelity(ours[::-1], theirs)["spearman"] == pytest.approx(-1.0)
+
+
+def test_compare_runs_a_reference_file_as_one_batch():
+    from softregen.sim.reference import compare
+
+    out = compare("2d_legged", limit=2, sim_time=0.05, settle_time=0.01)
+    assert out["robots"] == 2 and len(out["per_robot"]) == 2 and out["diverged"] == 0
+    assert {"spearman", "median_rel_err", "pass", "wall_s"} <= set(out)
