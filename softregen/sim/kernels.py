@@ -1,22 +1,21 @@
 """Taichi kernels of the batched Voxelyze engine.
 
-One call of ``Engine.step`` advances every active robot of the batch by its own time step, in
-the order Voxelyze's ``CVX_Sim::TimeStep`` uses:
+One call of ``Engine.step`` advances every active robot of the batch by its own time step, as
+Voxelyze's ``CVX_Sim::TimeStep`` would, in three parallel loops:
 
-1. per robot: take the settle-time centre of mass; accumulate the largest voxel motion and
-   decide whether the self-collision candidate lists must be rebuilt (collision horizon);
-2. per surface voxel of a robot that needs it: rebuild its candidate list;
-3. per link: beam forces and moments of both ends (axial, shear/bending, torsion, bond
-   damping), in the link frame, rotated back to the world;
-4. per voxel: gather its <= 6 link ends in a fixed order, its contact forces, gravity, floor
-   contact with Coulomb friction; semi-implicit Euler for position and orientation; the new
-   rest size (thermal actuation);
-5. per robot: advance time, centre of mass and fastest voxel, stop and divergence checks.
+1. links, in packets of LANES (lanes.py): beam forces and moments of both ends (axial,
+   shear/bending, torsion, bond damping) in the link frame, rotated back to the world;
+2. voxels: each gathers its <= 6 link ends in a fixed order, its self-collision contacts,
+   gravity, floor contact with Coulomb friction; semi-implicit Euler for position and
+   orientation; the new rest size (thermal actuation);
+3. robots: time, centre of mass, fastest voxel, stop and divergence checks, and what
+   Voxelyze does before the next step (the settle-time centre of mass, the actuation phase,
+   rebuilding the self-collision candidate lists once voxels may have crossed the horizon).
 
-No step uses float atomics (the one ``atomic_max`` is order-independent), so results are
-bit-identical for the same inputs, machine and thread count. The equations are those of the
-Voxelyze build the paper ran (the evosoro fork of Hiller's Voxelyze 0.9: VXS_BondInternal,
-VXS_Voxel, VXS_BondCollision, VX_Sim), re-derived and written afresh here.
+No step uses float atomics, so results are bit-identical for the same inputs, machine and
+thread count, whatever else is in the batch. The equations are those of the Voxelyze build
+the paper ran (evosoro's fork of Voxelyze 0.9: VXS_BondInternal, VXS_Voxel,
+VXS_BondCollision, VX_Sim), re-derived and written afresh.
 """
 
 import numpy as np
@@ -50,7 +49,7 @@ vec3 = ti.types.vector(3, ti.f64)
 vec4 = ti.types.vector(4, ti.f64)
 
 
-# --- quaternion helpers (w, x, y, z), exactly as Voxelyze's CQuat -------------------------
+# --- helpers (quaternions are w, x, y, z, as Voxelyze's CQuat; lane-parallel ones in lanes.py)
 
 @ti.func
 def qmul(a, b):
@@ -58,106 +57,6 @@ def qmul(a, b):
                 a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
                 a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
                 a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0])
-
-
-@ti.func
-def qconj(q):
-    return vec4(q[0], -q[1], -q[2], -q[3])
-
-
-@ti.func
-def rot_inv(q, f):
-    """Rotate f by the inverse of unit quaternion q (CQuat::RotateVec3DInv)."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    tw = x * f[0] + y * f[1] + z * f[2]
-    tx = w * f[0] - y * f[2] + z * f[1]
-    ty = w * f[1] + x * f[2] - z * f[0]
-    tz = w * f[2] - x * f[1] + y * f[0]
-    return vec3(tw * x + tx * w + ty * z - tz * y,
-                tw * y - tx * z + ty * w + tz * x,
-                tw * z + tx * y - ty * x + tz * w)
-
-
-@ti.func
-def inv_rotation_matrix(q):
-    """The matrix of rot_inv(q, .): q* f q, for any (not necessarily unit) quaternion."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    ww, xx, yy, zz = w * w, x * x, y * y, z * z
-    xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
-    return ti.Matrix([[ww + xx - yy - zz, 2 * (xy + wz), 2 * (xz - wy)],
-                      [2 * (xy - wz), ww - xx + yy - zz, 2 * (yz + wx)],
-                      [2 * (xz + wy), 2 * (yz - wx), ww - xx - yy + zz]], dt=ti.f64)
-
-
-@ti.func
-def to_rotation_vector(q):
-    sl = 1.0 - q[0] * q[0]
-    w = ti.min(q[0], 1.0)
-    out = vec3(0.0, 0.0, 0.0)
-    if sl > 0:
-        if sl < SLTHRESH_ACOS2SQRT:
-            out = vec3(q[1], q[2], q[3]) * (2.0 * ti.sqrt((2.0 - 2.0 * w) / sl))
-        else:
-            out = vec3(q[1], q[2], q[3]) * 2.0 * ti.acos(w) / ti.sqrt(sl)
-    return out
-
-
-@ti.func
-def from_angle_to_pos_x(v):
-    """Quaternion rotating v onto +x (CQuat::FromAngleToPosX; identity for v = 0)."""
-    q = vec4(1.0, 0.0, 0.0, 0.0)
-    if not (v[0] == 0 and v[1] == 0 and v[2] == 0):
-        y_over_x = v[1] / v[0]
-        z_over_x = v[2] / v[0]
-        if y_over_x < SMALL_ANGLE_RAD and y_over_x > -SMALL_ANGLE_RAD and z_over_x < SMALL_ANGLE_RAD \
-                and z_over_x > -SMALL_ANGLE_RAD:
-            qy = 0.5 * z_over_x
-            qz = -0.5 * y_over_x
-            q = vec4(1.0 + 0.5 * (-qy * qy - qz * qz), 0.0, qy, qz)
-        else:
-            n = v
-            ln = v.norm()
-            if ln > 0:
-                n = v * (1.0 / ln)
-            theta = ti.acos(n[0])
-            if theta > PI_VX - DISCARD_ANGLE_RAD:
-                q = vec4(0.0, 0.0, 1.0, 0.0)
-            else:
-                inv = 1.0 / ti.sqrt(n[2] * n[2] + n[1] * n[1])
-                s = ti.sin(0.5 * theta)
-                q = vec4(ti.cos(0.5 * theta), 0.0, n[2] * inv * s, -n[1] * inv * s)
-    return q
-
-
-@ti.func
-def to_x(axis: ti.template(), v):
-    """A vector of a link along `axis` expressed as if the link pointed along +x."""
-    out = v
-    if ti.static(axis == 1):
-        out = vec3(v[1], -v[0], v[2])
-    elif ti.static(axis == 2):
-        out = vec3(v[2], v[1], -v[0])
-    return out
-
-
-@ti.func
-def to_x_quat(axis: ti.template(), q):
-    out = q
-    if ti.static(axis == 1):
-        out = vec4(q[0], q[2], -q[1], q[3])
-    elif ti.static(axis == 2):
-        out = vec4(q[0], q[3], q[2], -q[1])
-    return out
-
-
-@ti.func
-def from_x(axis: ti.template(), v):
-    out = v
-    if ti.static(axis == 1):
-        out = vec3(-v[1], v[0], v[2])
-    elif ti.static(axis == 2):
-        out = vec3(-v[2], v[1], v[0])
-    return out
 
 
 @ti.func

@@ -1,10 +1,10 @@
 """Lane-parallel versions of the link math: each value is a vector of LANES links.
 
 The link kernel works on packets of LANES links at once so that LLVM turns the arithmetic
-into SIMD instructions (taichi does not vectorise across loop iterations on the CPU). Every
-function here is the formula of its scalar namesake in ``kernels`` applied lane by lane, in
-the same order of operations, so a packet gives bit-identical results to LANES scalar calls.
-Vectors are passed as tuples of lane vectors: ``(x, y, z)`` or ``(w, x, y, z)``.
+into SIMD instructions (taichi does not vectorise across loop iterations on the CPU). The
+formulas are Voxelyze's (CQuat, CVXS_BondInternal) in its order of operations, except where
+noted; branches become selects. Vectors are tuples of lane vectors: ``(x, y, z)`` or
+``(w, x, y, z)``.
 """
 
 import taichi as ti
@@ -51,6 +51,7 @@ def from_x(axis: ti.template(), v):
 
 @ti.func
 def rot_inv(q, f):
+    """Rotate f by the inverse of q (CQuat::RotateVec3DInv)."""
     w, x, y, z = q[0], q[1], q[2], q[3]
     tw = x * f[0] + y * f[1] + z * f[2]
     tx = w * f[0] - y * f[2] + z * f[1]
