@@ -78,7 +78,7 @@ class Engine:
         self.n = ti.field(i32, shape=4)  # robots, voxels, links, surface voxels
         self.params = ti.field(f64, shape=N_PARAMS)
         self.mat = ti.field(f64, shape=(5, 13))  # per cell type, see _tables
-        self.pair = ti.field(f64, shape=(25, 18))  # per material pair, see set_tables
+        self.pair = ti.field(f64, shape=(25, 18))  # per material pair, see _tables
         self.nearby_index = ti.field(i32, shape=(7, 7, 7))
 
         # robots
