@@ -50,23 +50,24 @@ $(EVO)/demo_2d_ff_p50_g30_s0/best_trajectory.npz:
 	$(SOFTREGEN) grow $(@D) --out $(@D)/best.vxa --trajectory $@
 
 # --- differentiable regeneration (paper section 4.2; Figs 6-8, Tables 2-3) ---------------
-# One folder per target body: train-regen (Algorithm 1; resumable, rerun the same command after
-# an interruption), then regrow --damage all (growth, six cuts, stability, locomotion).
-# The step budgets below are what the cached runs got on the shared 2-core machine (see
-# data/MANIFEST.md); the paper's budget is --steps 20000.
+# One folder per target body: train-regen (Algorithm 1 with train-regen's defaults: alive-channel
+# loss weight 1, per-parameter gradient normalisation, lr 2e-3; resumable, rerun the same command
+# after an interruption), then regrow --damage all (growth, six cuts, stability, locomotion).
+# A run stops once the training batches' mean similarity over 200 steps reaches 0.999, or at
+# REGEN_STEPS (the paper's budget is 20000; data/MANIFEST.md says where each cached run stopped).
 REGEN := data/regen
 LEGGED := reference/voxelyze/voxelyze_3d_legged_calibration.json
 BLOBS := reference/voxelyze/voxelyze_3d_calibration.json
-REGEN_STEPS ?= 20000
-REGEN_TRAIN = $(SOFTREGEN) train-regen --largest-component --steps $(REGEN_STEPS) --loss-threshold 0.05 \
-  --seed 0 --checkpoint-every 20
+REGEN_STEPS ?= 4000
+REGEN_TRAIN = $(SOFTREGEN) train-regen --largest-component --steps $(REGEN_STEPS) --stop-similarity 0.999 \
+  --window 200 --seed 0 --threads 1 --checkpoint-every 50
 
 $(REGEN)/legged-038/model.pt: $(LEGGED)
 	$(REGEN_TRAIN) "$<#3d-legged-11-038" --out $(@D)
 $(REGEN)/legged-025/model.pt: $(LEGGED)
 	$(REGEN_TRAIN) "$<#3d-legged-11-025" --out $(@D)
 $(REGEN)/walker-047/model.pt: $(BLOBS)
-	$(REGEN_TRAIN) "$<#3d-1-047" --lr 1e-3 --out $(@D)
+	$(REGEN_TRAIN) "$<#3d-1-047" --out $(@D)
 
 $(REGEN)/%/eval.json: $(REGEN)/%/model.pt
 	$(SOFTREGEN) regrow $< --damage all --trials 8 --steps 200 --grow-steps 60 --stability-steps 1000 \

@@ -237,8 +237,17 @@ def _add_train_regen(sub):
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--loss-threshold", type=float, default=0.0,
                    help="stop once the mean loss of the last --window steps is below this (default: never)")
-    p.add_argument("--window", type=int, default=100, help="steps averaged for --loss-threshold")
-    p.add_argument("--lr", type=float, default=2e-4, help="Adam learning rate (default 2e-4)")
+    p.add_argument("--stop-similarity", type=float, default=0.0, metavar="S",
+                   help="stop once the mean similarity of the training batches (argmax type == target) over "
+                        "the last --window steps reaches S, e.g. 0.999 (default: never)")
+    p.add_argument("--window", type=int, default=100, help="steps averaged for --loss-threshold / --stop-similarity")
+    p.add_argument("--lr", type=float, default=None,
+                   help="Adam learning rate (default 2e-3; the authors' release used 2e-4)")
+    p.add_argument("--alive-weight", type=float, default=None,
+                   help="weight of the alive-channel MSE loss term (default 1; 0 is the paper's loss, "
+                        "whose pool collapses to dead states)")
+    p.add_argument("--grad-norm", action=argparse.BooleanOptionalAction, default=None,
+                   help="normalise each parameter's gradient to unit norm before Adam (default on)")
     p.add_argument("--iou", choices=("argmax", "soft"), default="argmax", help="IoU loss term")
     p.add_argument("--arch", choices=("released", "paper-text"), default="released",
                    help="released: depthwise perception, 32-32; paper-text: full perception, 64-64")
@@ -259,12 +268,16 @@ def _cmd_train_regen(args):
         m = morphology.largest_component(m)
     nca_cfg = NCAConfig.paper_text() if args.arch == "paper-text" else NCAConfig.released()
     kw = dict(steps=args.steps, loss_threshold=args.loss_threshold, threshold_window=args.window,
-              iou=args.iou, threads=args.threads, checkpoint_every=args.checkpoint_every)
+              similarity_threshold=args.stop_similarity, iou=args.iou, threads=args.threads,
+              checkpoint_every=args.checkpoint_every)
+    for key, value in (("lr", args.lr), ("alive_weight", args.alive_weight), ("grad_norm", args.grad_norm)):
+        if value is not None:
+            kw[key] = value
     try:
         if args.tiny:
             cfg = train.TrainConfig.tiny(**kw)
         else:
-            cfg = train.TrainConfig.paper(lr=args.lr, nca=nca_cfg, **kw)
+            cfg = train.TrainConfig.paper(nca=nca_cfg, **kw)
         summary = train.train(m, args.out, cfg, seed=args.seed, target_name=str(args.target),
                               progress=args.progress)
     except ValueError as e:

@@ -8,7 +8,22 @@ and to keep it, or regrow it, after damage::
         sample 5 pool members; sort them by loss, worst first
         replace the worst by a fresh seed; damage the two best with a sphere of radius 3
         run the NCA for T ~ U[48, 64] steps; loss = 0.5 CE(non-empty) + 0.5 CE(empty) + IoU
-        one Adam step (lr 2e-4, decayed by 0.9999 per step); write the outputs back to the pool
+        one Adam step (decayed by 0.9999 per step); write the outputs back to the pool
+
+Three settings depart from the paper's text and from the authors' released lr (2e-4); with
+them a 7x7x7 body trains in hundreds of steps, without them the pool collapses (see
+data/MANIFEST.md):
+
+- ``alive_weight`` 1: the loss gains MSE(clip(alive, 0, 1), target occupancy), the alive-channel
+  term of Sudhakaran et al.'s BCE-loss variant. Without it the alive channel gets no direct
+  training signal (the argmax IoU carries no gradient and the alive masks are hard thresholds);
+  the alive values drift below the 0.1 threshold, the pool fills with dead states, and the
+  model grows nothing.
+- ``grad_norm``: each parameter's gradient is scaled to unit L2 norm before Adam, as in
+  Mordvintsev et al.'s growing-NCA training (it keeps the updates bounded through 48-64 unrolled
+  steps).
+- ``lr`` 2e-3: the learning rate of Sudhakaran et al.'s regenerating 3D configurations and of
+  Mordvintsev et al.; 2e-4 (the authors' release) also trains, about five times slower per step.
 
 The IoU term of the authors' code is ``1 - IoU`` of the non-empty cells taken from an argmax
 and carries no gradient (it only shifts the loss used to rank pool members); ``iou="soft"``
@@ -43,16 +58,17 @@ class TrainConfig:
     damage_radius: float = 3.0       # sphere damage radius, in cells
     min_steps: int = 48              # NCA steps per training step ~ U[min_steps, max_steps]
     max_steps: int = 64              #   (inclusive)
-    lr: float = 2e-4                 # Adam learning rate (authors' released setting)
+    lr: float = 2e-3                 # Adam learning rate (Sudhakaran et al.; the authors' release: 2e-4)
     lr_decay: float = 0.9999         # exponential lr decay per training step
     steps: int = 20000               # maximum number of training steps
     loss_threshold: float = 0.0      # stop once the mean loss of the last `threshold_window` steps is below this (0: never)
-    threshold_window: int = 100      # steps averaged for the stopping test
+    similarity_threshold: float = 0.0  # stop once the mean batch similarity of the last `threshold_window` steps reaches this (0: never)
+    threshold_window: int = 100      # steps averaged for the stopping tests
     iou: str = "argmax"              # IoU term: "argmax" (reference, no gradient) or "soft" (differentiable)
     checkpoint_every: int = 250      # training steps between checkpoints
     threads: int = 1                 # torch threads (fixed so that a resumed run reproduces exactly)
-    grad_norm: bool = False          # scale each parameter's gradient to unit L2 norm before Adam (not in Algorithm 1)
-    alive_weight: float = 0.0        # weight of an extra MSE(clip(alive, 0, 1), target occupancy) term (not in Algorithm 1)
+    grad_norm: bool = True           # scale each parameter's gradient to unit L2 norm before Adam (Mordvintsev et al.)
+    alive_weight: float = 1.0        # weight of the MSE(clip(alive, 0, 1), target occupancy) term (0: the paper's loss)
     nca: NCAConfig = field(default_factory=NCAConfig)  # the network
 
     def __post_init__(self):
@@ -66,6 +82,10 @@ class TrainConfig:
             raise ValueError(f"need 1 <= min_steps <= max_steps, got {self.min_steps}, {self.max_steps}")
         if self.steps < 0 or self.checkpoint_every < 1 or self.threshold_window < 1:
             raise ValueError("steps must be >= 0, checkpoint_every and threshold_window >= 1")
+        if not 0.0 <= self.similarity_threshold <= 1.0:
+            raise ValueError(f"similarity_threshold must be in [0, 1], got {self.similarity_threshold}")
+        if self.lr <= 0 or self.alive_weight < 0:
+            raise ValueError(f"need lr > 0 and alive_weight >= 0, got {self.lr}, {self.alive_weight}")
 
     @classmethod
     def paper(cls, **kw) -> "TrainConfig":
@@ -127,7 +147,7 @@ def per_sample_loss(state: torch.Tensor, target: torch.Tensor, *, num_types: int
 
 # --- the training run ------------------------------------------------------------------------
 
-LOG_FIELDS = ("step", "loss", "ce_filled", "ce_empty", "iou", "lr", "nca_steps", "wall_s")
+LOG_FIELDS = ("step", "loss", "ce_filled", "ce_empty", "iou", "similarity", "lr", "nca_steps", "wall_s")
 
 
 class Trainer:
@@ -152,6 +172,7 @@ class Trainer:
         self.step = 0
         self.wall_s = 0.0
         self.recent: list[float] = []
+        self.recent_sim: list[float] = []
 
     # -- checkpoints --
 
@@ -160,11 +181,12 @@ class Trainer:
                 "model": self.model.state_dict(), "opt": self.opt.state_dict(),
                 "sched": self.sched.state_dict(), "pool": self.pool,
                 "rng": self.rng.bit_generator.state, "gen": self.gen.get_state(),
-                "step": self.step, "wall_s": self.wall_s, "recent": list(self.recent)}
+                "step": self.step, "wall_s": self.wall_s, "recent": list(self.recent),
+                "recent_sim": list(self.recent_sim)}
 
     def load_state_dict(self, d: dict) -> None:
         # The step budget and the stopping rule may change between runs; nothing else may.
-        budget = ("steps", "loss_threshold", "threshold_window", "checkpoint_every")
+        budget = ("steps", "loss_threshold", "similarity_threshold", "threshold_window", "checkpoint_every")
         saved = {**TrainConfig().to_dict(), **d["config"]}  # fields added later take their defaults
         same = {k: v for k, v in saved.items() if k not in budget} == \
             {k: v for k, v in self.config.to_dict().items() if k not in budget}
@@ -178,6 +200,7 @@ class Trainer:
         self.rng.bit_generator.state = d["rng"]
         self.gen.set_state(d["gen"])
         self.step, self.wall_s, self.recent = d["step"], d["wall_s"], list(d["recent"])
+        self.recent_sim = list(d.get("recent_sim", []))
 
     def save_checkpoint(self, path: Path) -> None:
         provenance.atomic_torch_save(self.state_dict(), path)
@@ -217,13 +240,21 @@ class Trainer:
         row = {"step": self.step, "loss": loss.item(), "lr": lr, "nca_steps": nca_steps}
         for k in ("ce_filled", "ce_empty", "iou"):
             row[k] = terms[k].mean().item()
+        row["similarity"] = float(_similarities(out.detach(), self.target_np, cfg.nca.num_types).mean())
         self.recent = (self.recent + [row["loss"]])[-cfg.threshold_window:]
+        self.recent_sim = (self.recent_sim + [row["similarity"]])[-cfg.threshold_window:]
         return row
 
-    def converged(self) -> bool:
+    def converged(self) -> str | None:
+        """The stopping rule met ("loss_threshold" or "similarity_threshold"), or None."""
         cfg = self.config
-        return (cfg.loss_threshold > 0 and len(self.recent) >= cfg.threshold_window
-                and float(np.mean(self.recent)) < cfg.loss_threshold)
+        if (cfg.loss_threshold > 0 and len(self.recent) >= cfg.threshold_window
+                and float(np.mean(self.recent)) < cfg.loss_threshold):
+            return "loss_threshold"
+        if (cfg.similarity_threshold > 0 and len(self.recent_sim) >= cfg.threshold_window
+                and float(np.mean(self.recent_sim)) >= cfg.similarity_threshold):
+            return "similarity_threshold"
+        return None
 
 
 def _truncate_log(path: Path, step: int) -> None:
@@ -276,7 +307,7 @@ def train(target, out_dir, config: TrainConfig = TrainConfig(), *, seed: int = 0
                 stop = "interrupted"
                 break
             if trainer.converged():
-                stop = "loss_threshold"
+                stop = trainer.converged()
                 break
             t0 = time.perf_counter()
             row = trainer.train_step()
@@ -292,7 +323,7 @@ def train(target, out_dir, config: TrainConfig = TrainConfig(), *, seed: int = 0
                 f.flush()
                 trainer.save_checkpoint(ckpt)
         if trainer.step >= config.steps and trainer.converged():
-            stop = "loss_threshold"
+            stop = trainer.converged()
     if previous is not None:
         signal.signal(signal.SIGTERM, previous)
     if bar is not None:
@@ -303,6 +334,7 @@ def train(target, out_dir, config: TrainConfig = TrainConfig(), *, seed: int = 0
     summary = {"target_name": target_name, "seed": trainer.seed, "steps": trainer.step, "stop": stop,
                "final_loss": trainer.recent[-1] if trainer.recent else None,
                "mean_loss_last_window": float(np.mean(trainer.recent)) if trainer.recent else None,
+               "mean_similarity_last_window": float(np.mean(trainer.recent_sim)) if trainer.recent_sim else None,
                "train_wall_s": round(trainer.wall_s, 1),
                "it_per_s": round(trainer.step / trainer.wall_s, 3) if trainer.wall_s else None,
                "code_version": provenance.code_version(), "finished_utc": _utc()}

@@ -160,7 +160,7 @@ def test_sigterm_stops_cleanly_and_the_run_resumes(body, tmp_path):
 
 
 def test_grad_norm_option_trains_and_differs(body, tmp_path):
-    a = train.train(body, tmp_path / "a", train.TrainConfig.tiny(steps=3), seed=0)
+    a = train.train(body, tmp_path / "a", train.TrainConfig.tiny(steps=3, grad_norm=False), seed=0)
     b = train.train(body, tmp_path / "b", train.TrainConfig.tiny(steps=3, grad_norm=True), seed=0)
     assert a["steps"] == b["steps"] == 3 and a["final_loss"] != b["final_loss"]
 
