@@ -13,12 +13,13 @@ step, applied to every cell at once:
    and after the update; dead cells are all zero except the empty channel, which is 1.
 
 The state is kept channels-last, ``(B, Z, Y, X, C)``, matching ``m[z, y, x]`` morphologies.
-A 7x7x7 grid is tiny, so per-operation overhead, not arithmetic, sets the speed: the
-state is held channels-first as (C, cells), the 3x3x3 neighbourhoods of all cells are
-gathered with one index (the outside is a shared zero column), the depthwise perception is
-one batched matrix product over channels (the full one a single matrix product), and the
-pre-update alive max-pool reuses the gathered neighbourhood. ``conv_step`` is the same
-step written plainly with ``conv3d`` and ``max_pool3d``; the tests check the two agree.
+A 7x7x7 grid is tiny, so memory traffic and per-operation overhead, not arithmetic, set the
+speed. The step works on the state as one (cells, C) matrix: its (B, C, Z, Y, X) view is
+channels-last memory, which the oneDNN conv3d takes without a copy (about 1.4x faster than
+gathering the 27 neighbourhoods and multiplying, see bench/nca_train.py), the 1x1x1 layers
+are plain matrix products on it, and the alive max-pools are separable maxima of the alive
+column. ``conv_step`` is the same step written plainly with ``conv3d`` and ``max_pool3d``;
+the tests check the two agree.
 Parameters are stored in Conv3d layout, so a model is also a plain convolutional NCA.
 """
 
@@ -85,24 +86,15 @@ class NCAConfig:
         return cls(**{**d, "update_widths": tuple(d["update_widths"])})
 
 
-def _offsets():
-    """The 27 neighbourhood offsets in Conv3d kernel order (dz, dy, dx), each in -1..1."""
-    r = (-1, 0, 1)
-    return [(dz, dy, dx) for dz in r for dy in r for dx in r]
-
-
-def neighbour_index(shape) -> torch.Tensor:
-    """(N, 27) flat indices of each cell's 3x3x3 neighbours; outside the grid -> N (a zero row)."""
-    Z, Y, X = shape
-    z, y, x = np.meshgrid(np.arange(Z), np.arange(Y), np.arange(X), indexing="ij")
-    z, y, x = z.ravel(), y.ravel(), x.ravel()
-    n = Z * Y * X
-    cols = []
-    for dz, dy, dx in _offsets():
-        zz, yy, xx = z + dz, y + dy, x + dx
-        inside = (zz >= 0) & (zz < Z) & (yy >= 0) & (yy < Y) & (xx >= 0) & (xx < X)
-        cols.append(np.where(inside, (zz * Y + yy) * X + xx, n))
-    return torch.from_numpy(np.stack(cols, 1).astype(np.int64))
+def _max3x3x3(v: torch.Tensor) -> torch.Tensor:
+    """3x3x3 maximum (stride 1, outside = -inf) of a (B, Z, Y, X) tensor, one axis at a time."""
+    for d in (1, 2, 3):
+        n = v.shape[d]
+        pad = [0] * 6
+        pad[2 * (3 - d)] = pad[2 * (3 - d) + 1] = 1
+        vp = F.pad(v, pad, value=float("-inf"))
+        v = torch.maximum(torch.maximum(vp.narrow(d, 0, n), vp.narrow(d, 1, n)), vp.narrow(d, 2, n))
+    return v
 
 
 class NCA(torch.nn.Module):
@@ -127,7 +119,6 @@ class NCA(torch.nn.Module):
         self.biases = torch.nn.ParameterList(
             torch.nn.Parameter(torch.zeros(o)) for o in widths[1:-1]
         )
-        self._index_cache: dict = {}
 
     # -- stepping ----------------------------------------------------------------------
 
@@ -147,50 +138,33 @@ class NCA(torch.nn.Module):
         if x.ndim != 5 or x.shape[-1] != cfg.channels:
             raise ValueError(f"NCA state must be (B, Z, Y, X, {cfg.channels}), got {tuple(x.shape)}")
         B, Z, Y, X, C = x.shape
-        N = Z * Y * X
-        M = B * N
-        gidx = self._gather_index(B, (Z, Y, X), x.device)
+        M = B * Z * Y * X
         if fire_masks is not None:
-            fires = fire_masks.reshape(steps, 1, M).to(x.dtype)
+            fires = fire_masks.reshape(steps, M, 1).to(x.dtype)
         else:
             fires = (torch.rand(steps, 1, M, generator=generator, device=x.device) < cfg.fire_rate).to(x.dtype)
-        depthwise = cfg.perception == "depthwise"
-        wp = self.perception.reshape(C, 3, 27) if depthwise else self.perception.reshape(3 * C, C * 27)
-        ws = list(self.weights)
-        bs = [b[:, None] for b in self.biases]
-        dead = self.dead_state(x.dtype, x.device)[:, None]
-        zero_col = x.new_zeros(C, 1)
+            fires = fires.view(steps, M, 1)
+        groups = C if cfg.perception == "depthwise" else 1
+        wts = [w.t() for w in self.weights]
+        bs = list(self.biases)
+        dead = self.dead_state(x.dtype, x.device)
         thr, a = cfg.alive_threshold, cfg.alive
-        # Channels-first (C, M): the gathered neighbourhood (C, 27, M) is the bmm operand of the
-        # depthwise perception, and a reshape of it the matmul operand of the full one.
-        s = x.reshape(M, C).t()
+        # The state as a (cells, C) matrix; its (B, C, Z, Y, X) view is channels-last memory,
+        # which the conv3d perception takes as it is and returns in the same layout.
+        s = x.contiguous().view(M, C)
         for t in range(steps):
-            nb = torch.cat([s, zero_col], 1).index_select(1, gidx).view(C, 27, M)
-            pre = nb[a].amax(0) > thr
-            if depthwise:
-                p = torch.bmm(wp, nb).view(3 * C, M)
-            else:
-                p = wp @ nb.view(C * 27, M)
-            h = torch.relu(torch.addmm(bs[0], ws[0], p))
-            for w, b in zip(ws[1:-1], bs[1:]):
-                h = torch.relu(torch.addmm(b, w, h))
-            # Masking the last hidden layer equals masking the increment (the layer is linear, no bias).
-            s_new = torch.addmm(s, ws[-1], h * fires[t])
             with torch.no_grad():
-                post = F.max_pool3d(s_new[a].view(B, 1, Z, Y, X), 3, stride=1, padding=1).view(M) > thr
-            s = torch.where(pre & post, s_new, dead)
-        return s.t().reshape(B, Z, Y, X, C)
-
-    def _gather_index(self, batch: int, shape, device) -> torch.Tensor:
-        """Flat (27 * B * N,) column indices into [state | zero column], offset-major."""
-        key = (batch, tuple(shape), str(device))
-        if key not in self._index_cache:
-            idx = neighbour_index(shape)                       # (N, 27), N marks outside
-            n = idx.shape[0]
-            g = idx[None] + (torch.arange(batch) * n)[:, None, None]
-            g = torch.where(idx[None] == n, batch * n, g)      # outside -> the zero column
-            self._index_cache[key] = g.permute(2, 0, 1).reshape(-1).to(device)
-        return self._index_cache[key]
+                pre = _max3x3x3(s[:, a].reshape(B, Z, Y, X)).view(M) > thr
+            p = F.conv3d(s.view(B, Z, Y, X, C).permute(0, 4, 1, 2, 3), self.perception, padding=1, groups=groups)
+            h = torch.relu(torch.addmm(bs[0], p.permute(0, 2, 3, 4, 1).reshape(M, 3 * C), wts[0]))
+            for w, b in zip(wts[1:-1], bs[1:]):
+                h = torch.relu(torch.addmm(b, h, w))
+            # Masking the last hidden layer equals masking the increment (the layer is linear, no bias).
+            s_new = torch.addmm(s, h * fires[t], wts[-1])
+            with torch.no_grad():
+                post = _max3x3x3(s_new[:, a].reshape(B, Z, Y, X)).view(M) > thr
+            s = torch.where((pre & post)[:, None], s_new, dead)
+        return s.view(B, Z, Y, X, C)
 
     def conv_step(self, x: torch.Tensor, fire: torch.Tensor) -> torch.Tensor:
         """One update written plainly with conv3d / max_pool3d (reference for the tests)."""

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from softregen.nca import NCA, NCAConfig, grow, load_model, neighbour_index, save_model, seed_state, types
+from softregen.nca import NCA, NCAConfig, _max3x3x3, grow, load_model, save_model, seed_state, types
 
 CONFIGS = [NCAConfig.released(), NCAConfig.paper_text(), NCAConfig(update_widths=(8,))]
 
@@ -103,12 +103,11 @@ def test_seed_state_has_one_soft_live_cell_at_the_centre():
     assert b.shape[0] == 4 and not torch.equal(b[0], b[1])
 
 
-def test_neighbour_index_points_outside_to_the_padding_row():
-    idx = neighbour_index((3, 3, 3))
-    assert idx.shape == (27, 27)
-    assert (idx[13] != 27).all()               # the centre cell has all 27 neighbours
-    assert (idx[0] == 27).sum() == 27 - 8      # a corner has 8
-    assert (idx[:, 13] == torch.arange(27)).all()  # offset (0, 0, 0) is the cell itself
+@pytest.mark.parametrize("shape", [(7, 7, 7), (3, 4, 5), (1, 6, 2)])
+def test_separable_alive_max_equals_max_pool3d(shape):
+    v = torch.randn(3, *shape, generator=torch.Generator().manual_seed(0)) - 0.5  # negatives too
+    ref = torch.nn.functional.max_pool3d(v[:, None], 3, stride=1, padding=1)[:, 0]
+    assert torch.equal(_max3x3x3(v), ref)
 
 
 def test_weights_are_normal_with_paper_std_and_zero_biases():
