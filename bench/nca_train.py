@@ -4,12 +4,17 @@ One iteration = one training step at the paper's settings: a 7x7x7 grid, batch 5
 NCA steps (the mean, 56, is used so that variants do equal work), loss, backward, Adam step.
 
 Variants:
-  conv3d      a straightforward loop: conv3d perception, 1x1x1 conv3d layers, max_pool3d masks
-  fast        softregen.nca (gathered neighbourhoods, one batched matmul per perception)
-  compile     fast step under torch.compile (inductor; slow to compile, only with --compile)
+  conv3d      a straightforward loop: NCA.conv_step (conv3d perception on channels-first
+              tensors, 1x1x1 conv3d layers, max_pool3d masks)
+  gather      the 27 neighbourhoods gathered with one index into a (C, 27, cells) array, the
+              perception one batched matmul (depthwise) or one matmul (full), on (C, cells)
+  fast        softregen.nca: the (cells, C) state, whose (B, C, Z, Y, X) view is channels-last
+              memory, so oneDNN's conv3d runs without copies; 1x1x1 layers as addmm; separable
+              alive maxima
+  compile     the fast step under torch.compile (inductor; only with --compile)
 Each at the released architecture (depthwise perception, 32-32) and the paper-text one (full
 perception, 64-64), with 1 and 2 torch threads; --parallel K also runs K trainings at once
-(separate processes) and reports their summed rate.
+(separate processes, 1 thread each) and reports their summed rate.
 
     .venv/bin/python bench/nca_train.py [--iters 20] [--parallel 2] [--compile]
 
@@ -25,7 +30,9 @@ import os
 import subprocess
 import time
 
+import numpy as np
 import torch
+import torch.nn.functional as F
 
 from softregen.nca import NCA, NCAConfig, seed_state
 from softregen.train import per_sample_loss
@@ -40,6 +47,53 @@ def _target():
     return m
 
 
+def gather_forward(model, x, steps, gen):
+    """The gather + batched-matmul step (an earlier softregen.nca), for comparison."""
+    cfg = model.config
+    B, Z, Y, X, C = x.shape
+    N = Z * Y * X
+    M = B * N
+    idx = neighbour_index((Z, Y, X))
+    g = idx[None] + (torch.arange(B) * N)[:, None, None]
+    gidx = torch.where(idx[None] == N, B * N, g).permute(2, 0, 1).reshape(-1)
+    fires = (torch.rand(steps, 1, M, generator=gen) < cfg.fire_rate).to(x.dtype)
+    depthwise = cfg.perception == "depthwise"
+    wp = model.perception.reshape(C, 3, 27) if depthwise else model.perception.reshape(3 * C, C * 27)
+    ws = list(model.weights)
+    bs = [b[:, None] for b in model.biases]
+    dead = model.dead_state(x.dtype)[:, None]
+    zero_col = x.new_zeros(C, 1)
+    thr, a = cfg.alive_threshold, cfg.alive
+    s = x.reshape(M, C).t()
+    for t in range(steps):
+        nb = torch.cat([s, zero_col], 1).index_select(1, gidx).view(C, 27, M)
+        pre = nb[a].amax(0) > thr
+        p = torch.bmm(wp, nb).view(3 * C, M) if depthwise else wp @ nb.view(C * 27, M)
+        h = torch.relu(torch.addmm(bs[0], ws[0], p))
+        for w, b in zip(ws[1:-1], bs[1:]):
+            h = torch.relu(torch.addmm(b, w, h))
+        s_new = torch.addmm(s, ws[-1], h * fires[t])
+        with torch.no_grad():
+            post = F.max_pool3d(s_new[a].view(B, 1, Z, Y, X), 3, stride=1, padding=1).view(M) > thr
+        s = torch.where(pre & post, s_new, dead)
+    return s.t().reshape(B, Z, Y, X, C)
+
+
+def neighbour_index(shape) -> torch.Tensor:
+    """(N, 27) flat indices of each cell's 3x3x3 neighbours; outside the grid -> N."""
+    Z, Y, X = shape
+    z, y, x = np.meshgrid(np.arange(Z), np.arange(Y), np.arange(X), indexing="ij")
+    z, y, x = z.ravel(), y.ravel(), x.ravel()
+    cols = []
+    for dz in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            for dx in (-1, 0, 1):
+                zz, yy, xx = z + dz, y + dy, x + dx
+                inside = (zz >= 0) & (zz < Z) & (yy >= 0) & (yy < Y) & (xx >= 0) & (xx < X)
+                cols.append(np.where(inside, (zz * Y + yy) * X + xx, Z * Y * X))
+    return torch.from_numpy(np.stack(cols, 1).astype(np.int64))
+
+
 def conv_forward(model, x, steps, gen):
     for _ in range(steps):
         fire = torch.rand(x.shape[:-1], generator=gen) < model.config.fire_rate
@@ -50,12 +104,14 @@ def conv_forward(model, x, steps, gen):
 def time_training(variant: str, config: NCAConfig, threads: int, iters: int, warmup: int = 2) -> float:
     torch.set_num_threads(threads)
     model = NCA(config, seed=0)
-    opt = torch.optim.Adam(model.parameters(), lr=2e-4)
+    opt = torch.optim.Adam(model.parameters(), lr=2e-3)
     target = _target()
     gen = torch.Generator().manual_seed(0)
     x0 = seed_state(SHAPE, config, generator=gen, batch=BATCH)
     if variant == "conv3d":
         run = lambda x: conv_forward(model, x, T, gen)  # noqa: E731
+    elif variant == "gather":
+        run = lambda x: gather_forward(model, x, T, gen)  # noqa: E731
     elif variant == "fast":
         run = lambda x: model(x, T, generator=gen)  # noqa: E731
     elif variant == "compile":
@@ -71,9 +127,12 @@ def time_training(variant: str, config: NCAConfig, threads: int, iters: int, war
         if i == warmup:
             t0, c0 = time.perf_counter(), time.process_time()
         out = run(x0)
-        loss = per_sample_loss(out, target)["loss"].mean()
+        loss = per_sample_loss(out, target, alive_weight=1.0)["loss"].mean()  # as train.py's defaults
         opt.zero_grad()
         loss.backward()
+        with torch.no_grad():
+            for p in model.parameters():
+                p.grad /= p.grad.norm() + 1e-8
         opt.step()
     return iters / (time.perf_counter() - t0), iters / (time.process_time() - c0)
 
@@ -94,7 +153,7 @@ def main():
     ap.add_argument("--iters", type=int, default=20, help="timed iterations per variant")
     ap.add_argument("--parallel", type=int, default=2, help="also run this many trainings at once (0: skip)")
     ap.add_argument("--compile", action="store_true", help="also time torch.compile (minutes to compile)")
-    ap.add_argument("--skip-conv3d", action="store_true")
+    ap.add_argument("--skip-conv3d", action="store_true", help="skip the conv3d and gather variants")
     ap.add_argument("--quick", action="store_true", help="released architecture, 1 thread only")
     args = ap.parse_args()
     print(f"# cpus {os.cpu_count()}, torch {torch.__version__}")
@@ -103,7 +162,7 @@ def main():
              "paper text (full, 64-64)": NCAConfig.paper_text()}
     print("# it/s: wall clock; cpu it/s: per second of this process's CPU time (less sensitive to load)")
     print(f"{'variant':10s} {'architecture':28s} {'threads':>7s} {'it/s':>7s} {'cpu it/s':>8s} {'20k steps (min)':>16s}")
-    variants = ["fast"] + ([] if args.skip_conv3d else ["conv3d"]) + (["compile"] if args.compile else [])
+    variants = ["fast"] + ([] if args.skip_conv3d else ["gather", "conv3d"]) + (["compile"] if args.compile else [])
     if args.quick:
         archs = dict(list(archs.items())[:1])
     for variant in variants:
