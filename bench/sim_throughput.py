@@ -42,13 +42,16 @@ def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def timed(ms, cfg):
+def timed(ms, cfg, driver=None):
+    """simulate, with wall and cpu time less any kernel compilation (the first batch of each
+    capacity bucket compiles; the offline cache makes later processes fast, but a cold cache
+    costs 20-60 s per bucket)."""
     from softregen.sim import simulate
 
     t0, c0 = time.perf_counter(), time.process_time()
-    res = simulate(ms, cfg)
+    res = simulate(ms, cfg, driver=driver)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    return res, wall, cpu
+    return res, wall - res.compile_s, cpu - res.compile_s
 
 
 def main(argv=None) -> int:
@@ -56,6 +59,8 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="0.1 s runs (smoke test)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument("--arch", default=None, help="taichi arch (default: SOFTREGEN_ARCH or cpu)")
+    ap.add_argument("--driver", choices=("robot", "batch"), default=None,
+                    help="simulate's driver (default: robot on cpu, batch on cuda)")
     args = ap.parse_args(argv)
     if args.arch:
         os.environ["SOFTREGEN_ARCH"] = args.arch
@@ -71,9 +76,10 @@ def main(argv=None) -> int:
     three = bodies("3d") + bodies("3d_legged")
     cfg3 = SimConfig.paper_3d(**short)
     # First call compiles the kernels (reported separately), then the measured run.
-    res, wall, _ = timed(three[:2], cfg3)
+    res, wall, _ = timed(three[:2], cfg3, args.driver)
     out["compile_s"] = res.compile_s
-    res, wall, cpu = timed(three, cfg3)
+    out["driver"] = args.driver or ("robot" if arch == "cpu" else "batch")
+    res, wall, cpu = timed(three, cfg3, args.driver)
     out["3d_batch"] = {"robots": len(three), "voxels": int(res.voxels.sum()), "voxel_steps": res.voxel_steps,
                        "max_steps": int(res.steps.max()), "wall_s": wall, "cpu_s": cpu,
                        "voxel_steps_per_s": res.voxel_steps / wall,
@@ -85,17 +91,19 @@ def main(argv=None) -> int:
     sheets = [two[i] for i in rng.integers(0, len(two), 300)]
     for early in (False, True):
         cfg2 = SimConfig.paper_2d(settle_early=early, **short)
-        res, wall, cpu = timed(sheets, cfg2)
+        res, wall, cpu = timed(sheets, cfg2, args.driver)
         out[f"2d_generation{'_settle_early' if early else ''}"] = {
             "robots": len(sheets), "wall_s": wall, "cpu_s": cpu, "voxel_steps": res.voxel_steps,
             "voxel_steps_per_s": res.voxel_steps / wall, "compile_s": res.compile_s}
     out["peak_rss_mb"] = peak_rss_mb()
+    out["load_average"] = os.getloadavg()
 
     if args.json:
         print(json.dumps(out))
     else:
         b = out["3d_batch"]
-        print(f"arch {arch}, {out['cpu_count']} cpus; taichi init {init_s:.2f} s, kernel compile {out['compile_s']:.2f} s")
+        print(f"arch {arch}, driver {out['driver']}, {out['cpu_count']} cpus; taichi init {init_s:.2f} s, "
+              f"kernel compile {out['compile_s']:.2f} s (times below exclude compiling)")
         print(f"3D batch: {b['robots']} robots, {b['voxels']} voxels, {b['voxel_steps']:.3g} voxel-steps in "
               f"{b['wall_s']:.1f} s wall ({b['cpu_s']:.1f} s cpu): {b['voxel_steps_per_s']:.3g} voxel-steps/s "
               f"(target 2e7), {b['diverged']} diverged")
@@ -105,7 +113,7 @@ def main(argv=None) -> int:
             print(f"one 2D generation (300 sheets x {SimConfig.paper_2d(**short).sim_time} s"
                   f"{', settle_early' if 'early' in key else ''}): {g['wall_s']:.1f} s "
                   f"({g['voxel_steps_per_s']:.3g} voxel-steps/s)")
-        print(f"peak resident memory {out['peak_rss_mb']:.0f} MB")
+        print(f"peak resident memory {out['peak_rss_mb']:.0f} MB; load average {out['load_average'][0]:.2f}")
     return 0
 
 

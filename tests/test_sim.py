@@ -128,6 +128,22 @@ def test_a_robot_does_not_depend_on_its_batch_mates():
     assert crowd.steps[1] == alone.steps[0]
 
 
+def test_both_drivers_give_the_same_numbers():
+    # one robot per thread for many steps (CPU default) and one step of the whole batch at a
+    # time (GPU default) run the same functions in the same order per robot
+    bodies = [walker(), block((3, 3, 3), BONE), block((1, 1, 1)), np.zeros((1, 2, 2), np.uint8),
+              block((2, 2, 3), MUSCLE)]
+    cfg = replace(SHORT, record_every=150)
+    a = simulate(bodies, cfg, driver="robot")
+    b = simulate(bodies, cfg, driver="batch")
+    assert np.array_equal(a.distance, b.distance) and np.array_equal(a.steps, b.steps)
+    assert a.distance[0] > 1e-3  # the walker moved, so the comparison covers actuation
+    for ta, tb in zip(a.trajectory, b.trajectory):
+        assert np.array_equal(ta["t"], tb["t"]) and np.array_equal(ta["pos"], tb["pos"])
+    with pytest.raises(ValueError, match="driver"):
+        simulate(bodies, cfg, driver="gpu")
+
+
 def test_per_batch_time_step_is_the_smallest():
     cfg = SimConfig(sim_time=0.01, settle_time=0.005, dt_per_robot=False)
     res = simulate([block((1, 1, 2), SOFT), block((1, 1, 2), BONE)], cfg)

@@ -93,7 +93,10 @@ def _check_fixed(fixed, ms):
     return fixed
 
 
-def simulate(morphologies, config: SimConfig | None = None, *, fixed=None) -> SimResult:
+DRIVERS = ("robot", "batch")
+
+
+def simulate(morphologies, config: SimConfig | None = None, *, fixed=None, driver: str | None = None) -> SimResult:
     """Simulate every robot of ``morphologies`` (``m[z, y, x]`` arrays, any mix of shapes).
 
     A robot's lattice cell (x, y, z) starts at ((x, y, z) + 0.5) voxel sizes, as in Voxelyze,
@@ -102,7 +105,10 @@ def simulate(morphologies, config: SimConfig | None = None, *, fixed=None) -> Si
     (non-finite state, or an axial strain above ``config.divergence_strain``) stops there
     with distance and fitness 0 and ``diverged`` set; the rest of the batch carries on.
     ``fixed`` (optional, per robot None or a boolean array of the morphology's shape) clamps
-    voxels in place, like Voxelyze's fixed regions.
+    voxels in place, like Voxelyze's fixed regions. ``driver`` picks how the kernels step the
+    batch: ``"robot"`` (one robot per thread for many steps, the default on CPU) or
+    ``"batch"`` (one step of the whole batch at a time, parallel over links and voxels, the
+    default on GPU); both give the same numbers.
 
     Deliberate differences from Voxelyze: a robot without any link (lone voxels) steps with
     k = E L like any other rather than Voxelyze's k = E, which would make its step 30x
@@ -113,6 +119,8 @@ def simulate(morphologies, config: SimConfig | None = None, *, fixed=None) -> Si
     """
     start = time.perf_counter()
     config = config or SimConfig.paper_3d()
+    if driver is not None and driver not in DRIVERS:
+        raise ValueError(f"driver={driver!r}; use one of {DRIVERS} or None")
     ms = validate_batch(morphologies)
     batch = pack(ms, config, _check_fixed(fixed, ms))
     R = batch.n_robots
@@ -139,20 +147,31 @@ def simulate(morphologies, config: SimConfig | None = None, *, fixed=None) -> Si
 
         if config.record_every:
             snapshot()
-        k = 0
-        while True:
-            if not getattr(engine, "compiled", False):  # the first call compiles the kernels
-                t0 = time.perf_counter()
+        # CPUs step each robot in one thread for a chunk of steps (Engine.run); wide devices
+        # step the whole batch a step at a time (Engine.step)
+        chunk = config.record_every or 512
+        wide = (driver or ("robot" if _STATE["arch"] == "cpu" else "batch")) == "batch"
+        done = 0  # steps of the current chunk already taken
+        if not getattr(engine, "compiled", False):  # the first call compiles the kernels
+            t0 = time.perf_counter()
+            if wide:
                 engine.step()
-                ti.sync()
-                compile_s = time.perf_counter() - t0
-                engine.compiled = True
+                done = 1
             else:
-                engine.step()
-            k += 1
-            if config.record_every and k % config.record_every == 0:
+                engine.run(0)
+            ti.sync()
+            compile_s = time.perf_counter() - t0
+            engine.compiled = True
+        while True:
+            if wide:
+                for _ in range(chunk - done):
+                    engine.step()
+            else:
+                engine.run(chunk - done)
+            done = 0
+            if config.record_every:
                 snapshot()
-            if k % 64 == 0 and not engine.r_active.to_numpy()[:R].any():
+            if not engine.r_active.to_numpy()[:R].any():
                 break
 
         if config.record_every:

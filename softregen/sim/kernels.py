@@ -1,16 +1,19 @@
 """Taichi kernels of the batched Voxelyze engine.
 
-One call of ``Engine.step`` advances every active robot of the batch by its own time step, as
-Voxelyze's ``CVX_Sim::TimeStep`` would, in three parallel loops:
+A step advances a robot by its own time step, as Voxelyze's ``CVX_Sim::TimeStep`` would:
 
 1. links, in packets of LANES (lanes.py): beam forces and moments of both ends (axial,
    shear/bending, torsion, bond damping) in the link frame, rotated back to the world;
 2. voxels: each gathers its <= 6 link ends in a fixed order, its self-collision contacts,
    gravity, floor contact with Coulomb friction; semi-implicit Euler for position and
    orientation; the new rest size (thermal actuation);
-3. robots: time, centre of mass, fastest voxel, stop and divergence checks, and what
+3. the robot: time, centre of mass, fastest voxel, stop and divergence checks, and what
    Voxelyze does before the next step (the settle-time centre of mass, the actuation phase,
    rebuilding the self-collision candidate lists once voxels may have crossed the horizon).
+
+Two drivers run these: ``Engine.run`` steps each robot in one thread for many steps (the
+CPU default), ``Engine.step`` one step of the whole batch with parallel loops over links,
+voxels and robots (for GPUs).
 
 No step uses float atomics, so results are bit-identical for the same inputs, machine and
 thread count, whatever else is in the batch. The equations are those of the Voxelyze build
@@ -39,6 +42,7 @@ COS_DISCARD = float(np.cos(PI_VX - DISCARD_ANGLE_RAD))
 TWO_PI_F32 = float(2 * np.float32(3.1415926))  # Voxelyze actuates with sin(2*3.1415926f*t/T)
 
 MAX_CANDIDATES = 64  # self-collision partners kept per voxel
+WORKERS = 8192  # iterations of Engine.run's parallel loop (enough for taichi to use 16 threads)
 
 # params[] slots (one small field holds every scalar of the config)
 P_L, P_G, P_ZB, P_ZC, P_ZS, P_TEMP_AMP, P_PERIOD, P_SETTLE, P_TEND, P_MAXS, P_MINS, \
@@ -121,7 +125,11 @@ class Engine:
         self.l_robot = ti.field(i32, shape=cap_links)
         self.l_a = ti.field(i32, shape=cap_links)
         self.l_b = ti.field(i32, shape=cap_links)
-        self.axis_start = ti.field(i32, shape=4)
+        self.p_axis = ti.field(i32, shape=cap_links // LANES)  # axis of each packet
+        self.r_pstart = ti.field(i32, shape=cap_robots)  # each robot's packets
+        self.r_pcount = ti.field(i32, shape=cap_robots)
+        self.r_order = ti.field(i32, shape=cap_robots)  # robots by decreasing work (run)
+        self.queue = ti.field(i32, shape=())  # next entry of r_order to hand out (run)
         self.l_pair = ti.field(i32, shape=cap_links)
         self.l_small = ti.field(i32, shape=cap_links)
         # last Pos2, Angle1, Angle2 of each link (bond damping), packet by packet: [packet, component][lane]
@@ -163,66 +171,106 @@ class Engine:
     # ------------------------------------------------------------------------------------------
     @ti.kernel
     def step(self):
+        """One step of every active robot, parallel over links, then voxels, then robots (for
+        wide devices: a GPU runs thousands of links at once)."""
         L = self.params[P_L]
-        # 1. links (Voxelyze CVXS_BondInternal::CalcLinForce + AddDampForces), packet by packet;
-        # links are grouped by axis, so the axis branch is the same for long runs of packets
-        for k in range(self.axis_start[3] // LANES):
-            if k < self.axis_start[1] // LANES:
-                self._link_packet(k, 0, L)
-            elif k < self.axis_start[2] // LANES:
-                self._link_packet(k, 1, L)
-            else:
-                self._link_packet(k, 2, L)
-
-        # 4. voxels (Voxelyze CVXS_Voxel::EulerStep); contacts read the positions before the
-        # step, so the new poses go to pose_new (copied back in 5, once every voxel is done)
+        # 1. links (Voxelyze CVXS_BondInternal::CalcLinForce + AddDampForces), packet by packet
+        for k in range(self.n[2] // LANES):
+            self._link_packet_any(k, L)
+        # 2. voxels (Voxelyze CVXS_Voxel::EulerStep); contacts read the positions before the
+        # step, so the new poses go to pose_new (copied back in 3, once every voxel is done)
         for i in range(self.n[1]):
             r = self.v_robot[i]
             if self.r_active[r] and self.r_diverged[r] == 0:
                 self._voxel(i, r, L)
-
-        # 5. per robot, after integration (Voxelyze: CurTime += dt, UpdateStats, stop condition)
+        # 3. per robot, after integration
         for r in range(self.n[0]):
-            if self.r_active[r]:
-                if self.r_diverged[r]:
-                    self.r_active[r] = 0
-                else:
-                    t = self.r_t[r] + self.r_dt[r]
-                    self.r_t[r] = t
-                    self.r_steps[r] += 1
-                    # the new poses, the centre of mass and the fastest voxel (Voxelyze UpdateStats)
-                    s = self.r_vstart[r]
-                    cm = vec3(0.0, 0.0, 0.0)
-                    total = 0.0
-                    vmax2 = 0.0
-                    for k in range(self.r_vcount[r]):
-                        pose = self.pose_new[s + k]
-                        self.pose[s + k] = pose
-                        mat = self.v_mat[s + k]
-                        mass = self.mat[mat, 6]
-                        cm += pose.xyz * mass
-                        total += mass
-                        v = self.linmom[s + k] * self.mat[mat, 11]
-                        vmax2 = ti.max(vmax2, v.dot(v))
-                    cm /= total
-                    self.r_cm[r] = cm
-                    self.r_maxvel[r] = ti.sqrt(vmax2)
-                    if not (is_finite(cm[0]) and is_finite(cm[1]) and is_finite(cm[2]) and is_finite(vmax2)):
-                        self.r_diverged[r] = 1
-                        self.r_active[r] = 0
-                    elif t > self.params[P_TEND]:
-                        self.r_active[r] = 0
-                    elif self.params[P_SETTLE_EARLY] > 0 and self.r_cm_init[r] == 0:
-                        # settle_early: a robot at rest for rest_time before the settle time
-                        # jumps its clock to the settle time (nothing would move meanwhile)
-                        if ti.sqrt(vmax2) < self.params[P_REST_SPEED]:
-                            self.r_rest[r] += self.r_dt[r]
-                        else:
-                            self.r_rest[r] = 0.0
-                        if self.r_rest[r] >= self.params[P_REST_TIME] and t < self.params[P_SETTLE]:
-                            self.r_t[r] = self.params[P_SETTLE]
+            self._finish(r, L)
+
+    @ti.kernel
+    def run(self, n_steps: ti.i32):
+        """Up to n_steps steps of every active robot, one robot per thread (for CPUs: a robot's
+        voxels and links stay in that core's cache, and there is one launch per n_steps).
+
+        The same functions in the same order per robot as ``step``, so the two give the same
+        numbers; robots go out longest first so that the cores finish together.
+        """
+        L = self.params[P_L]
+        self.queue[None] = 0
+        # Taichi gives a CPU range-for of a few hundred iterations to one thread, so the loop
+        # runs over many more "workers" than robots, each taking the next robot from a shared
+        # counter until none is left (which robot lands on which thread does not change its
+        # numbers: robots never interact).
+        for w in range(WORKERS):
+            while True:
+                o = ti.atomic_add(self.queue[None], 1)
+                if o >= self.n[0]:
+                    break
+                r = self.r_order[o]
+                for _ in range(n_steps):
                     if self.r_active[r]:
-                        self._prepare(r, L)
+                        for k in range(self.r_pstart[r], self.r_pstart[r] + self.r_pcount[r]):
+                            self._link_packet_any(k, L)
+                        if self.r_diverged[r] == 0:
+                            s = self.r_vstart[r]
+                            for i in range(s, s + self.r_vcount[r]):
+                                self._voxel(i, r, L)
+                        self._finish(r, L)
+
+    @ti.func
+    def _link_packet_any(self, k, L):
+        axis = self.p_axis[k]
+        if axis == 0:
+            self._link_packet(k, 0, L)
+        elif axis == 1:
+            self._link_packet(k, 1, L)
+        else:
+            self._link_packet(k, 2, L)
+
+    @ti.func
+    def _finish(self, r, L):
+        """Robot r after integration (Voxelyze: CurTime += dt, UpdateStats, the stop condition),
+        then what comes before its next step."""
+        if self.r_active[r]:
+            if self.r_diverged[r]:
+                self.r_active[r] = 0
+            else:
+                t = self.r_t[r] + self.r_dt[r]
+                self.r_t[r] = t
+                self.r_steps[r] += 1
+                # the new poses, the centre of mass and the fastest voxel (Voxelyze UpdateStats)
+                s = self.r_vstart[r]
+                cm = vec3(0.0, 0.0, 0.0)
+                total = 0.0
+                vmax2 = 0.0
+                for k in range(self.r_vcount[r]):
+                    pose = self.pose_new[s + k]
+                    self.pose[s + k] = pose
+                    mat = self.v_mat[s + k]
+                    mass = self.mat[mat, 6]
+                    cm += pose.xyz * mass
+                    total += mass
+                    v = self.linmom[s + k] * self.mat[mat, 11]
+                    vmax2 = ti.max(vmax2, v.dot(v))
+                cm /= total
+                self.r_cm[r] = cm
+                self.r_maxvel[r] = ti.sqrt(vmax2)
+                if not (is_finite(cm[0]) and is_finite(cm[1]) and is_finite(cm[2]) and is_finite(vmax2)):
+                    self.r_diverged[r] = 1
+                    self.r_active[r] = 0
+                elif t > self.params[P_TEND]:
+                    self.r_active[r] = 0
+                elif self.params[P_SETTLE_EARLY] > 0 and self.r_cm_init[r] == 0:
+                    # settle_early: a robot at rest for rest_time before the settle time
+                    # jumps its clock to the settle time (nothing would move meanwhile)
+                    if ti.sqrt(vmax2) < self.params[P_REST_SPEED]:
+                        self.r_rest[r] += self.r_dt[r]
+                    else:
+                        self.r_rest[r] = 0.0
+                    if self.r_rest[r] >= self.params[P_REST_TIME] and t < self.params[P_SETTLE]:
+                        self.r_t[r] = self.params[P_SETTLE]
+                if self.r_active[r]:
+                    self._prepare(r, L)
 
     @ti.func
     def _prepare(self, r, L):
@@ -294,7 +342,7 @@ class Engine:
         """LANES links at once (see lanes.py): beam forces and moments on both voxels.
 
         The packet is straight-line code (gathers, selects, few branches) so that LLVM can turn
-        it into SIMD; dummy lanes (padding: voxel 0 twice) compute harmless values.
+        it into SIMD; dummy lanes (padding: the robot's first voxel twice) compute harmless values.
         """
         W = ti.static(LANES)
         base = k * W
@@ -485,9 +533,14 @@ class Engine:
             w = angmom * inertia_inv
             spin = qmul(0.5 * vec4(0.0, w[0], w[1], w[2]), q)
             q += spin * dt
-            ln = ti.sqrt(q[1] * q[1] + q[2] * q[2] + q[3] * q[3] + q[0] * q[0])
-            if ln != 0:
-                q *= 1.0 / ln
+            n2 = q[1] * q[1] + q[2] * q[2] + q[3] * q[3] + q[0] * q[0]
+            if ti.abs(n2 - 1.0) < 1e-9:
+                # one step of a rotation moves |q|^2 off 1 by ~(w dt)^2: 1 / sqrt(n2) to
+                # second order (error < 1e-18, below rounding) skips a sqrt and a divide
+                e = n2 - 1.0
+                q *= 1.0 - 0.5 * e + 0.375 * e * e
+            elif n2 != 0:
+                q *= 1.0 / ti.sqrt(n2)
             if q[0] >= 1.0:
                 q = vec4(1.0, 0.0, 0.0, 0.0)
 
@@ -603,9 +656,15 @@ def load(engine: Engine, batch, config) -> None:
     engine.pose.from_numpy(pose)
     engine.surf_list.from_numpy(_padded(batch.surf_list, S, i32))
     engine.l_robot.from_numpy(_padded(batch.link_robot, B, i32, fill=-1))
-    engine.l_a.from_numpy(_padded(np.maximum(batch.link_a, 0), B, i32))  # padding links: voxel 0 twice
-    engine.l_b.from_numpy(_padded(np.maximum(batch.link_b, 0), B, i32))
-    engine.axis_start.from_numpy(batch.axis_start.astype(i32))
+    # a padding link joins its robot's first voxel to itself (harmless values, data in cache)
+    first = batch.vox_start[np.repeat(batch.packet_robot, LANES)] if batch.n_links else np.zeros(0, i32)
+    engine.l_a.from_numpy(_padded(np.where(batch.link_a >= 0, batch.link_a, first), B, i32))
+    engine.l_b.from_numpy(_padded(np.where(batch.link_b >= 0, batch.link_b, first), B, i32))
+    engine.p_axis.from_numpy(_padded(batch.link_axis[::LANES], B // LANES, i32))
+    engine.r_pstart.from_numpy(_padded(batch.packet_start, R, i32))
+    engine.r_pcount.from_numpy(_padded(batch.packet_count, R, i32))
+    work = batch.vox_count / np.where(batch.dt > 0, batch.dt, np.inf)  # voxel-steps per simulated second
+    engine.r_order.from_numpy(_padded(np.argsort(-work, kind="stable").astype(i32), R, i32))
     engine.l_pair.from_numpy(_padded(batch.link_pair, B, i32))
     engine.reset_state()
     if any(config.initial_velocity):

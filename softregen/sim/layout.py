@@ -4,7 +4,7 @@ All robots of one ``simulate`` call share one voxel array and one link array; a 
 its robot, its material, its lattice cell and its up-to-six links in a fixed direction order
 (+x, -x, +y, -y, +z, -z, Voxelyze's BondDir order), so forces can be gathered per voxel
 without atomics. Voxels are numbered robot by robot in Voxelyze's raster order (x fastest,
-then y, then z); links are grouped by axis.
+then y, then z); links are grouped robot by robot, then by axis.
 
 Self-collision needs, per voxel, the set of voxels within three bond hops (Voxelyze excludes
 those from contact: ``CalcNearby(CollisionHorizon * 1.5)``). A path of at most three face
@@ -64,9 +64,12 @@ class Batch:
     link_a: np.ndarray  # (B,) int32 voxel on the negative side ("voxel 1"), -1 for padding
     link_b: np.ndarray  # (B,) int32 voxel on the positive side ("voxel 2"), -1 for padding
     link_axis: np.ndarray  # (B,) int32 0 x, 1 y, 2 z
-    axis_start: np.ndarray  # (4,) int32: links of axis k are axis_start[k]:axis_start[k+1]
     link_pair: np.ndarray  # (B,) int32 material pair index a_mat * 5 + b_mat
     link_robot: np.ndarray  # (B,) int32 robot of the link, -1 for padding
+    # per packet of LANES links (one robot, one axis) and each robot's packets
+    packet_start: np.ndarray  # (R,) int32 first packet of each robot
+    packet_count: np.ndarray  # (R,) int32
+    packet_robot: np.ndarray  # (B / LANES,) int32
 
 
 def material_table(config: SimConfig) -> np.ndarray:
@@ -161,26 +164,35 @@ def pack(morphologies: list[np.ndarray], config: SimConfig, fixed=None) -> Batch
             clamp[r, pad:pad + z, pad:pad + y, pad:pad + x] = np.asarray(f, dtype=bool)
     fixed_vox = clamp[r_idx, z_idx, y_idx, x_idx].astype(np.int32)
 
-    # Links grouped by axis (all x links, then y, then z; voxel order within each group) so
-    # the kernels can treat the axis as a compile-time constant, and each group padded with
-    # dummy links (voxels -1) to a whole number of LANES-wide packets for the link kernel.
-    link_a, link_b, link_axis = [], [], []
-    for axis in range(3):
-        has = neighbour[:, 2 * axis] >= 0
-        pad = -int(has.sum()) % LANES
-        link_a.append(np.r_[np.flatnonzero(has), np.full(pad, -1)])
-        link_b.append(np.r_[neighbour[has, 2 * axis], np.full(pad, -1)])
-        link_axis.append(np.full(len(link_a[-1]), axis))
-    axis_start = np.cumsum([0] + [len(a) for a in link_a]).astype(np.int32)
-    link_a, link_b, link_axis = (np.concatenate(v).astype(np.int64) for v in (link_a, link_b, link_axis))
+    # Links grouped robot by robot and, within a robot, by axis (x, y, z; voxel order within
+    # each group), each group padded with dummy links (voxels -1) to a whole number of
+    # LANES-wide packets: every packet of the link kernel has one robot and one axis, and a
+    # robot's packets are contiguous, so one thread can step one robot with its data in cache.
+    a_all = np.concatenate([np.flatnonzero(neighbour[:, 2 * axis] >= 0) for axis in range(3)])
+    b_all = np.concatenate([neighbour[neighbour[:, 2 * axis] >= 0, 2 * axis] for axis in range(3)])
+    ax_all = np.concatenate([np.full(int((neighbour[:, 2 * axis] >= 0).sum()), axis) for axis in range(3)])
+    group = robot[a_all].astype(np.int64) * 3 + ax_all  # (robot, axis) group of each link
+    order = np.lexsort((a_all, group))
+    a_all, b_all, group = a_all[order], b_all[order], group[order]
+    counts = np.bincount(group, minlength=3 * R)
+    padded = -(-counts // LANES) * LANES
+    g_start = np.r_[0, np.cumsum(padded)[:-1]] if R else np.zeros(0, np.int64)
+    c_start = np.r_[0, np.cumsum(counts)[:-1]] if R else np.zeros(0, np.int64)
+    where = g_start[group] + np.arange(len(a_all)) - c_start[group]
+    B = int(padded.sum())
+    link_a = np.full(B, -1, dtype=np.int64)
+    link_b = np.full(B, -1, dtype=np.int64)
+    link_a[where], link_b[where] = a_all, b_all
+    link_axis = np.repeat(np.arange(3 * R) % 3, padded)
+    packet_robot = np.repeat(np.arange(3 * R) // 3, padded)[::LANES].astype(np.int32)
+    per_robot = padded.reshape(R, 3).sum(axis=1) // LANES if R else np.zeros(0, np.int64)
+    packet_count = per_robot.astype(np.int32)
+    packet_start = (np.r_[0, np.cumsum(per_robot)[:-1]] if R else np.zeros(0)).astype(np.int32)
     real = link_a >= 0
-    B = len(link_a)
     link_slot = np.full((N, 6), -1, dtype=np.int32)
     ids = np.arange(B)
     for axis in range(3):
-        on = np.zeros(B, bool)
-        on[axis_start[axis]:axis_start[axis + 1]] = True
-        on &= real
+        on = real & (link_axis == axis)
         link_slot[link_a[on], 2 * axis] = ids[on]  # voxel 1 of its +axis link
         link_slot[link_b[on], 2 * axis + 1] = ids[on]  # voxel 2 of its -axis link
     link_pair = np.where(real, material[link_a] * NUM_CELL_TYPES + material[link_b], 0).astype(np.int32)
@@ -218,6 +230,6 @@ def pack(morphologies: list[np.ndarray], config: SimConfig, fixed=None) -> Batch
         robot=robot, material=material, cell=cell, position=position, link_slot=link_slot,
         surface=surface, fixed=fixed_vox, nearby=nearby.astype(np.uint64), surf_list=surf_ids,
         link_a=link_a.astype(np.int32), link_b=link_b.astype(np.int32),
-        link_axis=link_axis.astype(np.int32), axis_start=axis_start, link_pair=link_pair,
-        link_robot=link_robot,
+        link_axis=link_axis.astype(np.int32), link_pair=link_pair, link_robot=link_robot,
+        packet_start=packet_start, packet_count=packet_count, packet_robot=packet_robot,
     )
