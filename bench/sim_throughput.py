@@ -43,15 +43,21 @@ def peak_rss_mb() -> float:
 
 
 def timed(ms, cfg, driver=None):
-    """simulate, with wall and cpu time less any kernel compilation (the first batch of each
-    capacity bucket compiles; the offline cache makes later processes fast, but a cold cache
-    costs 20-60 s per bucket)."""
+    """simulate, timed after a warm-up call on the same batch: the first batch of each
+    capacity bucket compiles the kernels (20-60 s on a cold offline cache, about 2 s warm) and
+    allocates the engine's fields, once per process; ``first_call_s`` is that overhead."""
+    from dataclasses import replace
+
     from softregen.sim import simulate
 
+    t0 = time.perf_counter()
+    simulate(ms, replace(cfg, sim_time=1e-6, settle_time=0.0), driver=driver)
+    first = time.perf_counter() - t0
     t0, c0 = time.perf_counter(), time.process_time()
     res = simulate(ms, cfg, driver=driver)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    return res, wall - res.compile_s, cpu - res.compile_s
+    res.first_call_s = first
+    return res, wall, cpu
 
 
 def main(argv=None) -> int:
@@ -77,13 +83,14 @@ def main(argv=None) -> int:
     cfg3 = SimConfig.paper_3d(**short)
     # First call compiles the kernels (reported separately), then the measured run.
     res, wall, _ = timed(three[:2], cfg3, args.driver)
-    out["compile_s"] = res.compile_s
+    out["compile_s"] = res.first_call_s
     out["driver"] = args.driver or ("robot" if arch == "cpu" else "batch")
     res, wall, cpu = timed(three, cfg3, args.driver)
     out["3d_batch"] = {"robots": len(three), "voxels": int(res.voxels.sum()), "voxel_steps": res.voxel_steps,
                        "max_steps": int(res.steps.max()), "wall_s": wall, "cpu_s": cpu,
                        "voxel_steps_per_s": res.voxel_steps / wall,
-                       "voxel_steps_per_cpu_s": res.voxel_steps / cpu, "diverged": int(res.diverged.sum())}
+                       "voxel_steps_per_cpu_s": res.voxel_steps / cpu, "diverged": int(res.diverged.sum()),
+                       "first_call_s": res.first_call_s}
     out["3d_generation_s"] = wall  # the 100 reference bodies are one 3D generation (population 100)
 
     rng = np.random.default_rng(0)
@@ -94,7 +101,7 @@ def main(argv=None) -> int:
         res, wall, cpu = timed(sheets, cfg2, args.driver)
         out[f"2d_generation{'_settle_early' if early else ''}"] = {
             "robots": len(sheets), "wall_s": wall, "cpu_s": cpu, "voxel_steps": res.voxel_steps,
-            "voxel_steps_per_s": res.voxel_steps / wall, "compile_s": res.compile_s}
+            "voxel_steps_per_s": res.voxel_steps / wall, "first_call_s": res.first_call_s}
     out["peak_rss_mb"] = peak_rss_mb()
     out["load_average"] = os.getloadavg()
 
@@ -103,7 +110,8 @@ def main(argv=None) -> int:
     else:
         b = out["3d_batch"]
         print(f"arch {arch}, driver {out['driver']}, {out['cpu_count']} cpus; taichi init {init_s:.2f} s, "
-              f"kernel compile {out['compile_s']:.2f} s (times below exclude compiling)")
+              f"kernel compile {out['compile_s']:.2f} s\n"
+              "(times below exclude each batch's first call: compiling, allocating; see first_call_s in --json)")
         print(f"3D batch: {b['robots']} robots, {b['voxels']} voxels, {b['voxel_steps']:.3g} voxel-steps in "
               f"{b['wall_s']:.1f} s wall ({b['cpu_s']:.1f} s cpu): {b['voxel_steps_per_s']:.3g} voxel-steps/s "
               f"(target 2e7), {b['diverged']} diverged")

@@ -130,7 +130,8 @@ class Engine:
         self.r_pcount = ti.field(i32, shape=cap_robots)
         self.r_order = ti.field(i32, shape=cap_robots)  # robots by decreasing work (run)
         self.queue = ti.field(i32, shape=())  # next entry of r_order to hand out (run)
-        self.l_pair = ti.field(i32, shape=cap_links)
+        # the link's material-pair constants (pair[., 0:10]), packet by packet: [packet, constant][lane]
+        self.l_con = ti.Vector.field(LANES, f64, shape=(cap_links // LANES, 10))
         self.l_small = ti.field(i32, shape=cap_links)
         # last Pos2, Angle1, Angle2 of each link (bond damping), packet by packet: [packet, component][lane]
         self.l_last = ti.Vector.field(LANES, f64, shape=(cap_links // LANES, 9))
@@ -354,8 +355,7 @@ class Engine:
             vb = [self.pose[self.l_b[base + j]] for j in ti.static(range(W))]
             pa = [lanes([va[j][c] for j in ti.static(range(W))]) for c in ti.static(range(8))]
             pb = [lanes([vb[j][c] for j in ti.static(range(W))]) for c in ti.static(range(8))]
-            kp = [self.l_pair[base + j] for j in ti.static(range(W))]
-            con = [lanes([self.pair[kp[j], c] for j in ti.static(range(W))]) for c in ti.static(range(10))]
+            con = [self.l_con[k, c] for c in ti.static(range(10))]
             inv_dt = lanes([self.r_inv_dt[rix[j]] for j in ti.static(range(W))])
             damp = ti.Vector([self.r_steps[rix[j]] for j in ti.static(range(W))], dt=ti.i32) > 0
             small = ti.Vector([self.l_small[base + j] for j in ti.static(range(W))], dt=ti.i32)
@@ -665,7 +665,10 @@ def load(engine: Engine, batch, config) -> None:
     engine.r_pcount.from_numpy(_padded(batch.packet_count, R, i32))
     work = batch.vox_count / np.where(batch.dt > 0, batch.dt, np.inf)  # voxel-steps per simulated second
     engine.r_order.from_numpy(_padded(np.argsort(-work, kind="stable").astype(i32), R, i32))
-    engine.l_pair.from_numpy(_padded(batch.link_pair, B, i32))
+    con = np.zeros((B // LANES, 10, LANES))
+    per_link = pair[batch.link_pair, :10]  # padding links read pair 0, all zeros
+    con[: batch.n_links // LANES] = per_link.reshape(-1, LANES, 10).transpose(0, 2, 1)
+    engine.l_con.from_numpy(con)
     engine.reset_state()
     if any(config.initial_velocity):
         mass = _tables(config)[0][:, 6]
