@@ -149,7 +149,7 @@ def simulate(morphologies, config: SimConfig | None = None, *, fixed=None, drive
             snapshot()
         # CPUs step each robot in one thread for a chunk of steps (Engine.run); wide devices
         # step the whole batch a step at a time (Engine.step)
-        chunk = config.record_every or 512
+        chunk = config.record_every or 2048
         wide = (driver or ("robot" if _STATE["arch"] == "cpu" else "batch")) == "batch"
         done = 0  # steps of the current chunk already taken
         if not getattr(engine, "compiled", False):  # the first call compiles the kernels
