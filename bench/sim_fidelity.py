@@ -25,6 +25,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from softregen.sim.reference import FILES, compare  # noqa: E402
+from softregen import provenance  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -47,7 +48,8 @@ def main(argv=None) -> int:
         rows.append(row)
         if args.out:
             args.out.mkdir(parents=True, exist_ok=True)
-            (args.out / f"{name}.json").write_text(json.dumps(row, indent=1) + "\n")
+            row["provenance"] = provenance.record(overrides=overrides, command="bench/sim_fidelity.py")
+            provenance.atomic_write_text(args.out / f"{name}.json", json.dumps(row, indent=1) + "\n")
         if args.json:
             print(json.dumps({k: v for k, v in row.items() if k != "per_robot"}), flush=True)
     if not args.json:

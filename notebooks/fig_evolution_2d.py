@@ -25,8 +25,6 @@ from softregen import paper
 SCALE = paper.scale()
 
 # %%
-import shutil
-
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
@@ -38,20 +36,10 @@ NETWORKS = {"ff": "feed forward", "lstm": "recurrent (LSTM)"}
 COLOURS = {"ff": "tab:blue", "lstm": "tab:red"}
 
 if SCALE == "tiny":
-    root = paper.scratch_dir("fig_evolution_2d")
-    toy = dict(population=6, generations=3, sim_time=0.03, settle_time=0.02)
-    for net in NETWORKS:
-        for seed in (0, 1):
-            out = root / f"2d_{net}_s{seed}"
-            shutil.rmtree(out, ignore_errors=True)
-            evolve.run(evolve.EvolutionConfig.paper(2, net, **toy), seed, out, progress=False)
-    demo_path = root / "2d_ff_s0"
-    run_paths = sorted(root.glob("2d_*_s*"))
-    for p in run_paths:  # the robots' motion, simulated as `softregen grow --trajectory` does
-        r = evolve.load_run(p)
-        if r.best["morphology"][int(r.best["best_generation"])].any():
-            evolve.save_trajectory(p / "best_trajectory.npz", r.best["morphology"][int(r.best["best_generation"])], 2,
-                                   record_every=50, sim_time=0.03, settle_time=0.02)
+    run_paths = paper.toy_evolution_runs("fig_evolution_2d", 2, NETWORKS,
+                                         population=6, generations=3, sim_time=0.03, settle_time=0.02)
+    root = run_paths[0].parent
+    demo_path = run_paths[0]  # 2d_ff_s0
 else:
     root = paper.data_dir() / "evolution"
     demo_path = paper.require(root / "demo_2d_ff_p50_g30_s0" / "generations.csv", REBUILD).parent
@@ -88,23 +76,10 @@ paper.save_figure(fig, "fig3a_development_2d")
 
 # %%
 fig, ax = plt.subplots(figsize=(5.5, 3.4))
-summary = []
-for net, label in NETWORKS.items():
-    tables = [r.generations for r in runs if r.config.network == net]
-    if not tables:
-        continue
-    c = evolve.fitness_curve(tables)
-    ax.plot(c["generation"], c["mean"], color=COLOURS[net], label=f"{label} ({len(tables)} runs)")
-    ax.fill_between(c["generation"], c["low"], c["high"], color=COLOURS[net], alpha=0.25, lw=0)
-    summary.append({"network": label, "runs": len(tables), "generations": len(c),
-                    "final mean best": c["mean"].iloc[-1], "CI low": c["low"].iloc[-1],
-                    "CI high": c["high"].iloc[-1]})
-ax.set_xlabel("generation")
+summary = paper.plot_fitness_by_network(ax, runs, NETWORKS, COLOURS)
 ax.set_ylabel("best fitness (voxel lengths)")
 ax.set_title("(b) 2D fitness, mean and 95% CI", fontsize=10)
-ax.legend(fontsize=8)
 paper.save_figure(fig, "fig3b_fitness_2d")
-summary = pd.DataFrame(summary)
 paper.save_table(summary, "fig3b_fitness_2d")
 summary
 

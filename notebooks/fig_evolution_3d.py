@@ -24,8 +24,6 @@ from softregen import paper
 SCALE = paper.scale()
 
 # %%
-import shutil
-
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
@@ -37,20 +35,9 @@ NETWORKS = {"ff": "feed forward", "lstm": "recurrent (LSTM)"}
 COLOURS = {"ff": "tab:blue", "lstm": "tab:red"}
 
 if SCALE == "tiny":
-    root = paper.scratch_dir("fig_evolution_3d")
-    toy = dict(population=4, generations=2, sim_time=0.01, settle_time=0.005)
-    for net in NETWORKS:
-        for seed in (0, 1):
-            out = root / f"3d_{net}_s{seed}"
-            shutil.rmtree(out, ignore_errors=True)
-            evolve.run(evolve.EvolutionConfig.paper(3, net, **toy), seed, out, progress=False)
-    run_paths = sorted(root.glob("3d_*_s*"))
-    for p in run_paths:  # the robots' motion, simulated as `softregen grow --trajectory` does
-        r = evolve.load_run(p)
-        body = r.best["morphology"][int(r.best["best_generation"])]
-        if body.any():
-            evolve.save_trajectory(p / "best_trajectory.npz", body, 3, record_every=50,
-                                   sim_time=0.01, settle_time=0.005)
+    run_paths = paper.toy_evolution_runs("fig_evolution_3d", 3, NETWORKS,
+                                         population=4, generations=2, sim_time=0.01, settle_time=0.005)
+    root = run_paths[0].parent
 else:
     root = paper.data_dir() / "evolution"
     run_paths = sorted(p.parent for p in root.glob("3d_*_s*/generations.csv"))
@@ -90,23 +77,10 @@ paper.save_figure(fig, "fig4a_development_3d")
 
 # %%
 fig, ax = plt.subplots(figsize=(5.5, 3.4))
-summary = []
-for net, label in NETWORKS.items():
-    tables = [r.generations for r in runs if r.config.network == net]
-    if not tables:
-        continue
-    c = evolve.fitness_curve(tables)
-    ax.plot(c["generation"], c["mean"], color=COLOURS[net], label=f"{label} ({len(tables)} runs)")
-    ax.fill_between(c["generation"], c["low"], c["high"], color=COLOURS[net], alpha=0.25, lw=0)
-    summary.append({"network": label, "runs": len(tables), "generations": len(c),
-                    "final mean best": c["mean"].iloc[-1], "CI low": c["low"].iloc[-1],
-                    "CI high": c["high"].iloc[-1]})
-ax.set_xlabel("generation")
+summary = paper.plot_fitness_by_network(ax, runs, NETWORKS, COLOURS)
 ax.set_ylabel("best fitness (distance - voxel cost)")
 ax.set_title("(b) 3D fitness, mean and 95% CI", fontsize=10)
-ax.legend(fontsize=8)
 paper.save_figure(fig, "fig4b_fitness_3d")
-summary = pd.DataFrame(summary)
 paper.save_table(summary, "fig4b_fitness_3d")
 summary
 

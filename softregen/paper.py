@@ -86,3 +86,54 @@ def save_table(df, name: str, floatfmt: str = ".3g") -> Path:
     df.to_csv(out, index=False)
     out.with_suffix(".md").write_text(df.to_markdown(index=False, floatfmt=floatfmt) + "\n")
     return out
+
+
+def plot_fitness_by_network(ax, runs, labels: dict, colours: dict):
+    """Best fitness so far over generations, mean over the runs of each network with a
+    bootstrapped 95 % CI (Figs. 3b and 4b); returns the final values as a table.
+
+    ``runs``: ``evolve.RunResult`` objects; ``labels`` and ``colours``: by network name.
+    """
+    import pandas as pd
+
+    from .evolve import fitness_curve
+
+    rows = []
+    for net, label in labels.items():
+        tables = [r.generations for r in runs if r.config.network == net]
+        if not tables:
+            continue
+        c = fitness_curve(tables)
+        ax.plot(c["generation"], c["mean"], color=colours[net], label=f"{label} ({len(tables)} runs)")
+        ax.fill_between(c["generation"], c["low"], c["high"], color=colours[net], alpha=0.25, lw=0)
+        rows.append({"network": label, "runs": len(tables), "generations": len(c),
+                     "final mean best": c["mean"].iloc[-1], "CI low": c["low"].iloc[-1],
+                     "CI high": c["high"].iloc[-1]})
+    ax.set_xlabel("generation")
+    ax.legend(fontsize=8)
+    return pd.DataFrame(rows)
+
+
+def toy_evolution_runs(name: str, dim: int, networks, seeds=(0, 1), **toy) -> list[Path]:
+    """SCALE=tiny stand-ins for the evolution runs of Figs. 3-4: one short run per network and
+    seed in the notebook's scratch folder (``toy``: EvolutionConfig overrides, which include
+    ``sim_time`` and ``settle_time``), each with its best robot's trajectory as
+    ``softregen grow --trajectory`` records it. Returns the run folders."""
+    import shutil
+
+    from . import evolve
+
+    root = scratch_dir(name)
+    paths = []
+    for net in networks:
+        for seed in seeds:
+            out = root / f"{dim}d_{net}_s{seed}"
+            shutil.rmtree(out, ignore_errors=True)
+            evolve.run(evolve.EvolutionConfig.paper(dim, net, **toy), seed, out, progress=False)
+            r = evolve.load_run(out)
+            body = r.best["morphology"][int(r.best["best_generation"])]
+            if body.any():
+                evolve.save_trajectory(out / "best_trajectory.npz", body, dim, record_every=50,
+                                       sim_time=toy["sim_time"], settle_time=toy["settle_time"])
+            paths.append(out)
+    return sorted(paths)
