@@ -70,12 +70,19 @@ def _bucket(n: int, lo: int) -> int:
 
 
 def _engine(batch):
-    """An Engine with room for the batch; one per power-of-two capacity, so recompiles are rare."""
+    """An Engine with room for the batch. Capacities are powers of two in robots and voxels
+    only (links and surface voxels are bounded by the voxels), so an evolution run meets few
+    distinct sizes: each new size compiles the kernels once per process (about 2 s from the
+    offline cache, 20-60 s cold)."""
     from .kernels import Engine
 
-    key = (_bucket(batch.n_robots, 64), _bucket(batch.n_voxels, 4096),
-           _bucket(batch.n_links + LANES, 8192),  # + the zero packet missing links read
-           _bucket(len(batch.surf_list), 4096))
+    robots, voxels = _bucket(batch.n_robots, 64), _bucket(batch.n_voxels, 4096)
+    # a voxel owns at most its three positive-side links; each robot pads each axis to whole
+    # packets; one zero packet more, which missing links read
+    links = 3 * voxels + 3 * (LANES - 1) * robots + LANES
+    links += -links % LANES
+    key = (robots, voxels, links, voxels)
+    assert batch.n_links + LANES <= links and len(batch.surf_list) <= voxels
     if key not in _ENGINES:
         _ENGINES[key] = Engine(*key)
     return _ENGINES[key]
