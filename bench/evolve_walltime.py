@@ -51,12 +51,17 @@ def main(argv=None):
         t = pd.read_csv(out / "generations.csv")
         per_gen = float(t["wall_s"].mean())
         total_h = per_gen * paper.generations / 3600
+        median_h = float(t["wall_s"].median()) * paper.generations / 3600
         print(f"{dim}D {args.network}: population {paper.population}, {len(t)} generation(s) measured, "
               f"{per_gen:.1f} s per generation (grow {t['grow_s'].mean():.2f} s, simulate "
               f"{t['eval_s'].mean():.1f} s for {t['simulated'].mean():.0f} bodies of "
               f"{t['mean_voxels'].mean():.0f} voxels on average)")
-        print(f"    extrapolated to {paper.generations} generations: {total_h:.1f} h "
+        print(f"    extrapolated to {paper.generations} generations: {total_h:.1f} h from the mean, "
+              f"{median_h:.1f} h from the median generation "
               f"(load average {load0:.1f} -> {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs)")
+        print("    (a generation that meets a new engine capacity compiles the kernels first: about 2 s "
+              "from taichi's offline cache, 20-60 s cold; a whole run meets a handful, so the median "
+              "is the better guide for a long run)")
         print(f"    CPU time {cpu_per_gen:.1f} s per generation (all threads), i.e. "
               f"{cpu_per_gen * paper.generations / 3600:.1f} CPU-hours for the run: on an idle machine "
               f"the wall time lies between that and half of it (one or both cores busy)")
