@@ -246,6 +246,8 @@ def _add_train_regen(sub):
     p.add_argument("--alive-weight", type=float, default=None,
                    help="weight of the alive-channel MSE loss term (default 1; 0 is the paper's loss, "
                         "whose pool collapses to dead states)")
+    p.add_argument("--overflow-weight", type=float, default=None,
+                   help="weight of the penalty on state values beyond +-5 (keeps long runs from blowing up)")
     p.add_argument("--grad-norm", action=argparse.BooleanOptionalAction, default=None,
                    help="normalise each parameter's gradient to unit norm before Adam (default on)")
     p.add_argument("--iou", choices=("argmax", "soft"), default="argmax", help="IoU loss term")
@@ -270,7 +272,8 @@ def _cmd_train_regen(args):
     kw = dict(steps=args.steps, loss_threshold=args.loss_threshold, threshold_window=args.window,
               similarity_threshold=args.stop_similarity, iou=args.iou, threads=args.threads,
               checkpoint_every=args.checkpoint_every)
-    for key, value in (("lr", args.lr), ("alive_weight", args.alive_weight), ("grad_norm", args.grad_norm)):
+    for key, value in (("lr", args.lr), ("alive_weight", args.alive_weight), ("grad_norm", args.grad_norm),
+                       ("overflow_weight", args.overflow_weight)):
         if value is not None:
             kw[key] = value
     try:

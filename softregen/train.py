@@ -10,7 +10,7 @@ and to keep it, or regrow it, after damage::
         run the NCA for T ~ U[48, 64] steps; loss = 0.5 CE(non-empty) + 0.5 CE(empty) + IoU
         one Adam step (decayed by 0.9999 per step); write the outputs back to the pool
 
-Three settings depart from the paper's text and from the authors' released lr (2e-4); with
+Four settings depart from the paper's text and from the authors' released lr (2e-4); with
 them a 7x7x7 body trains in hundreds of steps, without them the pool collapses (see
 data/MANIFEST.md):
 
@@ -22,6 +22,10 @@ data/MANIFEST.md):
 - ``grad_norm``: each parameter's gradient is scaled to unit L2 norm before Adam, as in
   Mordvintsev et al.'s growing-NCA training (it keeps the updates bounded through 48-64 unrolled
   steps).
+- ``overflow_weight`` 1: the loss gains the amount by which state values exceed +-5 (Niklasson
+  et al.'s overflow loss). Without it, at lr 2e-3 the pool's states blew up after 600-1200
+  steps (loss 1e9 and more) and every cell died; with it legged-025 trained past that point
+  to similarity 1.0.
 - ``lr`` 2e-3: the learning rate of Sudhakaran et al.'s regenerating 3D configurations and of
   Mordvintsev et al.; 2e-4 (the authors' release) also trains, about five times slower per step.
 
@@ -69,6 +73,8 @@ class TrainConfig:
     threads: int = 1                 # torch threads (fixed so that a resumed run reproduces exactly)
     grad_norm: bool = True           # scale each parameter's gradient to unit L2 norm before Adam (Mordvintsev et al.)
     alive_weight: float = 1.0        # weight of the MSE(clip(alive, 0, 1), target occupancy) term (0: the paper's loss)
+    overflow_weight: float = 1.0     # weight of the penalty on state values outside +-overflow_bound (0: off)
+    overflow_bound: float = 5.0      #   (Niklasson et al.'s overflow loss; keeps the pool's states bounded)
     nca: NCAConfig = field(default_factory=NCAConfig)  # the network
 
     def __post_init__(self):
@@ -146,6 +152,13 @@ def per_sample_loss(state: torch.Tensor, target: torch.Tensor, *, num_types: int
 
 
 # --- the training run ------------------------------------------------------------------------
+
+def overflow_penalty(state: torch.Tensor, bound: float) -> torch.Tensor:
+    """Mean over cells of the summed amount by which the channels exceed +-``bound``: zero for
+    a bounded state, with a gradient that pulls runaway values back (the overflow loss of
+    Niklasson et al.'s self-organising textures)."""
+    return (state - state.clamp(-bound, bound)).abs().sum(-1).mean()
+
 
 LOG_FIELDS = ("step", "loss", "ce_filled", "ce_empty", "iou", "similarity", "lr", "nca_steps", "wall_s")
 
@@ -225,6 +238,8 @@ class Trainer:
         terms = per_sample_loss(out, self.target, num_types=cfg.nca.num_types, iou=cfg.iou,
                                 alive_weight=cfg.alive_weight)
         loss = terms["loss"].mean()
+        if cfg.overflow_weight > 0:
+            loss = loss + cfg.overflow_weight * overflow_penalty(out, cfg.overflow_bound)
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
         if cfg.grad_norm:

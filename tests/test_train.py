@@ -174,3 +174,25 @@ def test_alive_weight_adds_a_gradient_on_the_alive_channel(body):
     perfect = one_hot_state(body)
     perfect[..., 5] = torch.from_numpy((body != 0).astype(np.float32))
     assert float(train.per_sample_loss(perfect, t, alive_weight=1.0)["loss"]) < 1e-6
+
+
+def test_overflow_penalty_is_zero_inside_the_bound_and_pulls_values_back(body):
+    x = torch.zeros(2, 3, 3, 3, 16)
+    x[0, 1, 1, 1, 7] = 4.9
+    assert float(train.overflow_penalty(x, 5.0)) == 0.0
+    x[0, 1, 1, 1, 7] = 8.0
+    x[1, 0, 0, 0, 2] = -6.0
+    x.requires_grad_(True)
+    p = train.overflow_penalty(x, 5.0)
+    assert float(p) == pytest.approx((3.0 + 1.0) / (2 * 27))
+    (g,) = torch.autograd.grad(p, x)
+    assert g[0, 1, 1, 1, 7] > 0 and g[1, 0, 0, 0, 2] < 0  # descent moves both towards the bound
+    assert int((g != 0).sum()) == 2
+
+
+def test_overflow_weight_changes_training(body, tmp_path):
+    train.train(body, tmp_path / "a", train.TrainConfig.tiny(steps=3), seed=0)
+    train.train(body, tmp_path / "b", train.TrainConfig.tiny(steps=3, overflow_weight=1.0, overflow_bound=0.05), seed=0)
+    wa = [p.detach() for p in load_model(tmp_path / "a" / "model.pt")[0].parameters()]
+    wb = [p.detach() for p in load_model(tmp_path / "b" / "model.pt")[0].parameters()]
+    assert any(not torch.equal(x, y) for x, y in zip(wa, wb))
