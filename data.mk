@@ -54,25 +54,23 @@ $(EVO)/demo_2d_ff_p50_g30_s0/best_trajectory.npz:
 # loss weight 1, per-parameter gradient normalisation, lr 2e-3; resumable, rerun the same command
 # after an interruption), then regrow --damage all (growth, six cuts, stability, locomotion).
 # A run stops once the training batches' mean similarity over 200 steps reaches 0.999, or at its
-# step budget (the paper's is 20000). The budgets below are short on purpose: at lr 2e-3 the pool
-# states start to blow up (loss spikes to 1e9 and more) after about 600-1000 steps and the runs
-# then die (every cell dead, an absorbing state); each budget ends a run before that, at a step
-# where its model was checked to grow and regrow the body (data/MANIFEST.md).
-# A run can die in its first steps: once every cell of every pool state is dead the loss is
-# constant and its gradient zero, so training never recovers (legged-025 with seed 0 did so at
-# step 8); that body uses seed 1.
+# step budget (the paper's is 20000). Training uses train.py's defaults, among them the overflow
+# penalty on state values beyond +-5: without it the pool's states blew up after 600-1200 steps
+# at lr 2e-3 and every cell died (an absorbing state: the loss is then constant, its gradient
+# zero). A run can also die in its first steps, when the random initial network kills the seed
+# cell; legged-025 with seed 0 did so at step 8, with or without the penalty, so it uses seed 1.
 REGEN := data/regen
 LEGGED := reference/voxelyze/voxelyze_3d_legged_calibration.json
 BLOBS := reference/voxelyze/voxelyze_3d_calibration.json
 REGEN_TRAIN = $(SOFTREGEN) train-regen --largest-component --stop-similarity 0.999 \
-  --window 200 --threads 1 --checkpoint-every 50
+  --window 200 --threads 1 --checkpoint-every 100 --overflow-weight 1
 
 $(REGEN)/legged-038/model.pt: $(LEGGED)
-	$(REGEN_TRAIN) "$<#3d-legged-11-038" --seed 0 --steps 900 --out $(@D)
+	$(REGEN_TRAIN) "$<#3d-legged-11-038" --seed 0 --steps 1500 --out $(@D)
 $(REGEN)/legged-025/model.pt: $(LEGGED)
-	$(REGEN_TRAIN) "$<#3d-legged-11-025" --seed 1 --steps 700 --out $(@D)
+	$(REGEN_TRAIN) "$<#3d-legged-11-025" --seed 1 --steps 1500 --out $(@D)
 $(REGEN)/walker-047/model.pt: $(BLOBS)
-	$(REGEN_TRAIN) "$<#3d-1-047" --seed 0 --steps 700 --out $(@D)
+	$(REGEN_TRAIN) "$<#3d-1-047" --seed 0 --steps 2500 --out $(@D)
 
 $(REGEN)/%/eval.json: $(REGEN)/%/model.pt
 	$(SOFTREGEN) regrow $< --damage all --trials 8 --steps 200 --grow-steps 60 --stability-steps 1000 \
