@@ -26,23 +26,14 @@ import matplotlib.pyplot as plt
 import numpy as np
 import torch
 
-from softregen import damage, render, train
-from softregen.nca import load_model, seed_state, types
+from softregen import damage, render
+from softregen.nca import seed_state, types
 
 torch.set_num_threads(1)  # the grids are tiny: one thread is fastest, and far faster on a busy machine
 
-if SCALE == "tiny":
-    runs = {"tiny": train.tiny_run(paper.scratch_dir("regen_tiny"), steps=10)}
-else:
-    runs = {name: paper.data_dir() / "regen" / name for name in train.REGEN_TARGETS}
-
-
-def rebuild(name):
-    return f"make -f data.mk data/regen/{name}/eval.json"
-
-
-evals = {name: paper.read_json(d / "eval.json", rebuild(name)) for name, d in runs.items()}
-models = {name: load_model(paper.require(d / "model.pt", rebuild(name))) for name, d in runs.items()}
+runs = paper.regen_runs(SCALE)
+evals = paper.read_regen(runs, "eval.json")
+models = paper.read_regen(runs, "model.pt")
 SHOWN_CUTS = ("left", "top")
 
 # %%

@@ -30,19 +30,10 @@ import pandas as pd
 
 from softregen import train
 
-if SCALE == "tiny":
-    runs = {"tiny": train.tiny_run(paper.scratch_dir("regen_tiny"), steps=10)}
-else:
-    runs = {name: paper.data_dir() / "regen" / name for name in train.REGEN_TARGETS}
-
-
-def rebuild(name):
-    return f"make -f data.mk data/regen/{name}/eval.json"
-
-
-logs = {name: paper.read_table(d / "loss.csv", rebuild(name)) for name, d in runs.items()}
-summaries = {name: paper.read_json(d / "summary.json", rebuild(name)) for name, d in runs.items()}
-configs = {name: paper.read_json(d / "config.json", rebuild(name)) for name, d in runs.items()}
+runs = paper.regen_runs(SCALE)
+logs = paper.read_regen(runs, "loss.csv")
+summaries = paper.read_regen(runs, "summary.json")
+configs = paper.read_regen(runs, "config.json")
 
 # %%
 import numpy as np

@@ -25,14 +25,10 @@ SCALE = paper.scale()
 import numpy as np
 import pandas as pd
 
-from softregen import damage, metrics, train
+from softregen import damage, metrics
 
-if SCALE == "tiny":
-    runs = {"tiny": train.tiny_run(paper.scratch_dir("regen_tiny"), steps=10)}
-else:
-    runs = {name: paper.data_dir() / "regen" / name for name in train.REGEN_TARGETS}
-evals = {name: paper.read_json(d / "eval.json", f"make -f data.mk data/regen/{name}/eval.json")
-         for name, d in runs.items()}
+runs = paper.regen_runs(SCALE)
+evals = paper.read_regen(runs, "eval.json")
 
 # %%
 if SCALE == "tiny" and metrics.sim_available():

@@ -25,15 +25,11 @@ SCALE = paper.scale()
 import numpy as np
 import pandas as pd
 
-from softregen import damage, metrics, train
-from softregen.nca import load_model
+from softregen import damage, metrics
 
-if SCALE == "tiny":
-    runs = {"tiny": train.tiny_run(paper.scratch_dir("regen_tiny"), steps=10)}
-else:
-    runs = {name: paper.data_dir() / "regen" / name for name in train.REGEN_TARGETS}
-evals = {name: paper.read_json(d / "eval.json", f"make -f data.mk data/regen/{name}/eval.json")
-         for name, d in runs.items()}
+runs = paper.regen_runs(SCALE)
+evals = paper.read_regen(runs, "eval.json")
+models = paper.read_regen(runs, "model.pt")
 
 
 def cell(values):
@@ -43,7 +39,7 @@ def cell(values):
 
 rows, numbers = [], []
 for name, ev in evals.items():
-    target = load_model(paper.require(runs[name] / "model.pt", f"make -f data.mk data/regen/{name}/eval.json"))[1]["target"]
+    target = models[name][1]["target"]
     # An NCA that grows nothing still scores the share of empty cells: the floor of this table.
     row = {"body": name, "trials": ev["trials"], "all-empty grid": f"{100 * float((target == 0).mean()):.1f}",
            "growth": cell(ev["growth"]["final"])}

@@ -137,3 +137,33 @@ def toy_evolution_runs(name: str, dim: int, networks, seeds=(0, 1), **toy) -> li
                                        sim_time=toy["sim_time"], settle_time=toy["settle_time"])
             paths.append(out)
     return sorted(paths)
+
+
+def regen_runs(scale_name: str) -> dict:
+    """The differentiable-regeneration runs the notebooks of Figs. 6-8 and Tables 2-3 read, by
+    name: ``data/regen/<body>`` at SCALE=cached, one toy run trained in a scratch folder at
+    SCALE=tiny (shared by those notebooks)."""
+    from . import train
+
+    if scale_name == "tiny":
+        return {"tiny": train.tiny_run(scratch_dir("regen_tiny"), steps=10)}
+    return {name: data_dir() / "regen" / name for name in train.REGEN_TARGETS}
+
+
+def read_regen(runs: dict, filename: str) -> dict:
+    """``filename`` of every run in ``runs`` (a JSON file, a CSV table or ``model.pt``, loaded
+    with ``nca.load_model``); a missing or corrupt file raises CacheError naming the command
+    that rebuilds it."""
+    out = {}
+    for name, folder in runs.items():
+        rebuild = f"make -f data.mk data/regen/{name}/eval.json"
+        path = Path(folder) / filename
+        if filename.endswith(".json"):
+            out[name] = read_json(path, rebuild)
+        elif filename.endswith(".csv"):
+            out[name] = read_table(path, rebuild)
+        else:
+            from .nca import load_model
+
+            out[name] = load_model(require(path, rebuild))
+    return out
