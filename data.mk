@@ -70,7 +70,7 @@ $(REGEN)/legged-038/model.pt: $(LEGGED)
 $(REGEN)/legged-025/model.pt: $(LEGGED)
 	$(REGEN_TRAIN) "$<#3d-legged-11-025" --seed 1 --steps 1500 --out $(@D)
 $(REGEN)/walker-047/model.pt: $(BLOBS)
-	$(REGEN_TRAIN) "$<#3d-1-047" --seed 0 --steps 2500 --out $(@D)
+	$(REGEN_TRAIN) "$<#3d-1-047" --seed 0 --steps 3000 --stop-similarity 0.9999 --out $(@D)
 
 $(REGEN)/%/eval.json: $(REGEN)/%/model.pt
 	$(SOFTREGEN) regrow $< --damage all --trials 8 --steps 200 --grow-steps 60 --stability-steps 1000 \
