@@ -159,7 +159,8 @@ def simulate(morphologies, config: SimConfig | None = None, *, fixed=None, drive
         chunk = config.record_every or 2048
         wide = (driver or ("robot" if _STATE["arch"] == "cpu" else "batch")) == "batch"
         done = 0  # steps of the current chunk already taken
-        if not getattr(engine, "compiled", False):  # the first call compiles the kernels
+        compiled = engine.__dict__.setdefault("compiled", set())  # drivers whose kernels are built
+        if wide not in compiled:  # the first call of a driver compiles its kernels
             t0 = time.perf_counter()
             if wide:
                 engine.step()
@@ -168,7 +169,7 @@ def simulate(morphologies, config: SimConfig | None = None, *, fixed=None, drive
                 engine.run(0)
             ti.sync()
             compile_s = time.perf_counter() - t0
-            engine.compiled = True
+            compiled.add(wide)
         while True:
             if wide:
                 for _ in range(chunk - done):
