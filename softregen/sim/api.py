@@ -149,7 +149,9 @@ def simulate(morphologies, config: SimConfig | None = None, *, fixed=None, drive
         frames, times = [], []
 
         def snapshot():
-            frames.append(engine.pose.to_numpy()[: batch.n_voxels, :3])
+            pose = engine.pose.to_numpy()  # two copies: each robot's current one is steps % 2
+            current = engine.r_steps.to_numpy()[batch.robot] & 1
+            frames.append(pose[current, np.arange(batch.n_voxels), :3])
             times.append(engine.r_t.to_numpy()[:R])
 
         if config.record_every:

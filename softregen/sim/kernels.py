@@ -51,6 +51,7 @@ N_PARAMS = 19
 
 vec3 = ti.types.vector(3, ti.f64)
 vec4 = ti.types.vector(4, ti.f64)
+vec5 = ti.types.vector(5, ti.f64)
 
 
 # --- helpers (quaternions are w, x, y, z, as Voxelyze's CQuat; lane-parallel ones in lanes.py)
@@ -113,11 +114,12 @@ class Engine:
         self.v_surface = ti.field(i32, shape=cap_voxels)
         self.v_fixed = ti.field(i32, shape=cap_voxels)
         self.v_nearby = ti.field(ti.u64, shape=cap_voxels)
-        self.pose = ti.Vector.field(8, f64, shape=cap_voxels)  # position (3), quaternion w,x,y,z (4), rest size
+        # position (3), quaternion w,x,y,z (4), rest size; two copies, read and written in turn:
+        # a robot's step reads copy (steps taken % 2) and writes the other
+        self.pose = ti.Vector.field(8, f64, shape=(2, cap_voxels))
         self.linmom = ti.Vector.field(3, f64, shape=cap_voxels)
         self.angmom = ti.Vector.field(3, f64, shape=cap_voxels)
         self.v_ncand = ti.field(i32, shape=cap_voxels)
-        self.pose_new = ti.Vector.field(8, f64, shape=cap_voxels)
         self.v_cand = ti.field(i32, shape=(cap_voxels, MAX_CANDIDATES))
         self.surf_list = ti.field(i32, shape=cap_surface)
 
@@ -177,16 +179,17 @@ class Engine:
         L = self.params[P_L]
         # 1. links (Voxelyze CVXS_BondInternal::CalcLinForce + AddDampForces), packet by packet
         for k in range(self.n[2] // LANES):
-            self._link_packet_any(k, L)
+            self._link_packet_any(k, ti.max(self.l_robot[k * LANES], 0), L, False)
         # 2. voxels (Voxelyze CVXS_Voxel::EulerStep); contacts read the positions before the
-        # step, so the new poses go to pose_new (copied back in 3, once every voxel is done)
+        # step, so the new poses go to the other copy of pose
         for i in range(self.n[1]):
             r = self.v_robot[i]
             if self.r_active[r] and self.r_diverged[r] == 0:
                 self._voxel(i, r, L)
         # 3. per robot, after integration
         for r in range(self.n[0]):
-            self._finish(r, L)
+            if self.r_active[r]:
+                self._finish(r, L, self._stats(r))
 
     @ti.kernel
     def run(self, n_steps: ti.i32):
@@ -211,49 +214,59 @@ class Engine:
                 for _ in range(n_steps):
                     if self.r_active[r]:
                         for k in range(self.r_pstart[r], self.r_pstart[r] + self.r_pcount[r]):
-                            self._link_packet_any(k, L)
+                            self._link_packet_any(k, r, L, True)
+                        stats = vec5(0.0, 0.0, 0.0, 0.0, 0.0)
                         if self.r_diverged[r] == 0:
                             s = self.r_vstart[r]
                             for i in range(s, s + self.r_vcount[r]):
-                                self._voxel(i, r, L)
-                        self._finish(r, L)
+                                st = self._voxel(i, r, L)
+                                for c in ti.static(range(4)):
+                                    stats[c] += st[c]
+                                stats[4] = ti.max(stats[4], st[4])
+                        self._finish(r, L, stats)
 
     @ti.func
-    def _link_packet_any(self, k, L):
+    def _link_packet_any(self, k, r, L, whole: ti.template()):
         axis = self.p_axis[k]
         if axis == 0:
-            self._link_packet(k, 0, L)
+            self._link_packet(k, 0, r, L, whole)
         elif axis == 1:
-            self._link_packet(k, 1, L)
+            self._link_packet(k, 1, r, L, whole)
         else:
-            self._link_packet(k, 2, L)
+            self._link_packet(k, 2, r, L, whole)
 
     @ti.func
-    def _finish(self, r, L):
+    def _stats(self, r):
+        """What ``run`` sums while it integrates robot r's voxels (in the same order): mass-weighted
+        new positions, total mass, and the largest squared speed."""
+        s = self.r_vstart[r]
+        new = (self.r_steps[r] + 1) & 1
+        stats = vec5(0.0, 0.0, 0.0, 0.0, 0.0)
+        for k in range(self.r_vcount[r]):
+            mat = self.v_mat[s + k]
+            mass = self.mat[mat, 6]
+            v = self.linmom[s + k] * self.mat[mat, 11]
+            pos = self.pose[new, s + k]
+            for c in ti.static(range(3)):
+                stats[c] += pos[c] * mass
+            stats[3] += mass
+            stats[4] = ti.max(stats[4], v.dot(v))
+        return stats
+
+    @ti.func
+    def _finish(self, r, L, stats):
         """Robot r after integration (Voxelyze: CurTime += dt, UpdateStats, the stop condition),
-        then what comes before its next step."""
+        then what comes before its next step. ``stats``: see ``_stats``."""
         if self.r_active[r]:
             if self.r_diverged[r]:
                 self.r_active[r] = 0
             else:
                 t = self.r_t[r] + self.r_dt[r]
                 self.r_t[r] = t
-                self.r_steps[r] += 1
-                # the new poses, the centre of mass and the fastest voxel (Voxelyze UpdateStats)
-                s = self.r_vstart[r]
-                cm = vec3(0.0, 0.0, 0.0)
-                total = 0.0
-                vmax2 = 0.0
-                for k in range(self.r_vcount[r]):
-                    pose = self.pose_new[s + k]
-                    self.pose[s + k] = pose
-                    mat = self.v_mat[s + k]
-                    mass = self.mat[mat, 6]
-                    cm += pose.xyz * mass
-                    total += mass
-                    v = self.linmom[s + k] * self.mat[mat, 11]
-                    vmax2 = ti.max(vmax2, v.dot(v))
-                cm /= total
+                self.r_steps[r] += 1  # the new poses become current
+                # the centre of mass and the fastest voxel (Voxelyze UpdateStats)
+                cm = vec3(stats[0], stats[1], stats[2]) / stats[3]
+                vmax2 = stats[4]
                 self.r_cm[r] = cm
                 self.r_maxvel[r] = ti.sqrt(vmax2)
                 if not (is_finite(cm[0]) and is_finite(cm[1]) and is_finite(cm[2]) and is_finite(vmax2)):
@@ -299,13 +312,14 @@ class Engine:
         """Voxel i's contact partners (Voxelyze CalcL1Bonds): surface voxels of the same robot,
         not within three bond hops, closer than horizon x the rest size of the lower-numbered one."""
         n = 0
-        pi = self.pose[i]
+        par = self.r_steps[r] & 1
+        pi = self.pose[par, i]
         filt = self.params[P_HORIZON] * 1.5 * L
         filt2 = filt * filt
         for k in range(self.r_scount[r]):
             j = self.surf_list[self.r_sstart[r] + k]
             if j != i:
-                pj = self.pose[j]
+                pj = self.pose[par, j]
                 d = pj.xyz - pi.xyz
                 d2 = d.dot(d)
                 if d2 < filt2:
@@ -332,32 +346,36 @@ class Engine:
         cm = vec3(0.0, 0.0, 0.0)
         for k in range(self.r_vcount[r]):
             mass = self.mat[self.v_mat[s + k], 6]
-            cm += self.pose[s + k].xyz * mass
+            cm += self.pose[0, s + k].xyz * mass
             total += mass
         if total > 0:
             cm /= total
         return cm
 
     @ti.func
-    def _link_packet(self, k, axis: ti.template(), L):
+    def _link_packet(self, k, axis: ti.template(), r, L, whole: ti.template()):
         """LANES links at once (see lanes.py): beam forces and moments on both voxels.
 
+        Every link of a packet belongs to robot r (the layout packs them so). ``whole``: the
+        caller knows r is active (``run``); otherwise (``step``) the packet checks.
         The packet is straight-line code (gathers, selects, few branches) so that LLVM can turn
         it into SIMD; dummy lanes (padding: the robot's first voxel twice) compute harmless values.
         """
         W = ti.static(LANES)
         base = k * W
         rob = ti.Vector([self.l_robot[base + j] for j in ti.static(range(W))], dt=ti.i32)
-        rix = ti.max(rob, 0)
-        act = ti.Vector([self.r_active[rix[j]] for j in ti.static(range(W))], dt=ti.i32) & (rob >= 0)
+        act = rob >= 0
+        if ti.static(not whole):
+            act &= self.r_active[r] != 0
         if act.any():
-            va = [self.pose[self.l_a[base + j]] for j in ti.static(range(W))]
-            vb = [self.pose[self.l_b[base + j]] for j in ti.static(range(W))]
+            par = self.r_steps[r] & 1
+            va = [self.pose[par, self.l_a[base + j]] for j in ti.static(range(W))]
+            vb = [self.pose[par, self.l_b[base + j]] for j in ti.static(range(W))]
             pa = [lanes([va[j][c] for j in ti.static(range(W))]) for c in ti.static(range(8))]
             pb = [lanes([vb[j][c] for j in ti.static(range(W))]) for c in ti.static(range(8))]
             con = [self.l_con[k, c] for c in ti.static(range(10))]
-            inv_dt = lanes([self.r_inv_dt[rix[j]] for j in ti.static(range(W))])
-            damp = ti.Vector([self.r_steps[rix[j]] for j in ti.static(range(W))], dt=ti.i32) > 0
+            inv_dt = lanes(self.r_inv_dt[r])
+            damp = self.r_steps[r] > 0
             small = ti.Vector([self.l_small[base + j] for j in ti.static(range(W))], dt=ti.i32)
 
             rel = lanes_.to_x(axis, lanes_.sub3((pb[0], pb[1], pb[2]), (pa[0], pa[1], pa[2])))
@@ -455,16 +473,18 @@ class Engine:
             bad = (strain > self.params[P_DIVSTRAIN]) & act
             for j in ti.static(range(W)):
                 if bad[j] or (act[j] and not is_finite(strain[j])):
-                    self.r_diverged[rob[j]] = 1
+                    self.r_diverged[r] = 1
 
     @ti.func
     def _voxel(self, i, r, L):
+        """Integrate voxel i of robot r; returns its share of ``_stats``."""
         dt = self.r_dt[r]
         t = self.r_t[r]
         m = self.v_mat[i]
         mass, inertia = self.mat[m, 6], self.mat[m, 7]
         c_m, c_i = self.mat[m, 8], self.mat[m, 9]  # 2 sqrt(m E L), 2 sqrt(I E L^3)
-        pose = self.pose[i]
+        par = self.r_steps[r] & 1
+        pose = self.pose[par, i]
         pos = pose.xyz
         q = vec4(pose[3], pose[4], pose[5], pose[6])
         scale = pose[7]
@@ -487,7 +507,7 @@ class Engine:
 
         for c in range(self.v_ncand[i]):  # contacts, partners in ascending order as in Voxelyze
             j = self.v_cand[i, c]
-            pj = self.pose[j]
+            pj = self.pose[par, j]
             d = pj.xyz - pos
             dist = d.norm()
             overlap = (scale + pj[7]) * 0.75 - dist
@@ -553,9 +573,11 @@ class Engine:
         if new_scale > scale and new_scale > self.params[P_MAXS] * nominal:
             new_scale = scale
 
-        self.pose_new[i] = ti.Vector([pos[0], pos[1], pos[2], q[0], q[1], q[2], q[3], new_scale], dt=ti.f64)
+        self.pose[1 - par, i] = ti.Vector([pos[0], pos[1], pos[2], q[0], q[1], q[2], q[3], new_scale], dt=ti.f64)
         self.linmom[i] = linmom
         self.angmom[i] = angmom
+        v = linmom * mass_inv
+        return ti.Vector([pos[0] * mass, pos[1] * mass, pos[2] * mass, mass, v.dot(v)], dt=ti.f64)
 
 
 # --- host side: tables and loading ----------------------------------------------------------
@@ -649,10 +671,10 @@ def load(engine: Engine, batch, config) -> None:
     engine.v_surface.from_numpy(_padded(batch.surface, N, i32))
     engine.v_fixed.from_numpy(_padded(batch.fixed, N, i32))
     engine.v_nearby.from_numpy(_padded(batch.nearby, N, np.uint64))
-    pose = np.zeros((N, 8))
-    pose[: batch.n_voxels, :3] = batch.position
-    pose[: batch.n_voxels, 3] = 1.0
-    pose[: batch.n_voxels, 7] = config.voxel_size
+    pose = np.zeros((2, N, 8))
+    pose[:, : batch.n_voxels, :3] = batch.position
+    pose[:, : batch.n_voxels, 3] = 1.0
+    pose[:, : batch.n_voxels, 7] = config.voxel_size
     engine.pose.from_numpy(pose)
     engine.surf_list.from_numpy(_padded(batch.surf_list, S, i32))
     engine.l_robot.from_numpy(_padded(batch.link_robot, B, i32, fill=-1))
