@@ -304,21 +304,29 @@ class Engine:
             self.r_maxdisp[r] += ti.abs(self.r_maxvel[r] * dt_prev / L)
             if self.r_maxdisp[r] > (self.params[P_HORIZON] - 1.0) / 2:
                 self.r_maxdisp[r] = 0.0
-                for a in range(self.r_scount[r]):
-                    self._candidates(self.surf_list[self.r_sstart[r] + a], r, L)
+                self._candidates(r, L)
 
     @ti.func
-    def _candidates(self, i, r, L):
-        """Voxel i's contact partners (Voxelyze CalcL1Bonds): surface voxels of the same robot,
-        not within three bond hops, closer than horizon x the rest size of the lower-numbered one."""
-        n = 0
+    def _candidates(self, r, L):
+        """Every surface voxel's contact partners (Voxelyze CalcL1Bonds): surface voxels of the
+        same robot, not within three bond hops, closer than horizon x the rest size of the
+        lower-numbered one.
+
+        The test is symmetric, so each pair is tested once and goes to both lists; the lists
+        still come out in ascending order, as the contact sum needs: voxel i first receives its
+        partners below i (from their turns, in order), then those above (in its own turn).
+        """
         par = self.r_steps[r] & 1
-        pi = self.pose[par, i]
+        start, count = self.r_sstart[r], self.r_scount[r]
         filt = self.params[P_HORIZON] * 1.5 * L
         filt2 = filt * filt
-        for k in range(self.r_scount[r]):
-            j = self.surf_list[self.r_sstart[r] + k]
-            if j != i:
+        for a in range(count):
+            self.v_ncand[self.surf_list[start + a]] = 0
+        for a in range(count):
+            i = self.surf_list[start + a]
+            pi = self.pose[par, i]
+            for b in range(a + 1, count):
+                j = self.surf_list[start + b]
                 pj = self.pose[par, j]
                 d = pj.xyz - pi.xyz
                 d2 = d.dot(d)
@@ -329,15 +337,19 @@ class Engine:
                         bit = self.nearby_index[o[0] + 3, o[1] + 3, o[2] + 3]
                         near = ti.i32((self.v_nearby[i] >> ti.u64(bit)) & ti.u64(1))
                     if near == 0:
-                        s_lo = pi[7] if i < j else pj[7]
-                        act = self.params[P_HORIZON] * (s_lo + s_lo) * 0.5
+                        act = self.params[P_HORIZON] * (pi[7] + pi[7]) * 0.5  # i < j
                         if d2 < act * act:
-                            if n < MAX_CANDIDATES:
-                                self.v_cand[i, n] = j
-                                n += 1
-                            else:
-                                self.r_overflow[r] = 1
-        self.v_ncand[i] = n
+                            self._add_candidate(i, j, r)
+                            self._add_candidate(j, i, r)
+
+    @ti.func
+    def _add_candidate(self, i, j, r):
+        n = self.v_ncand[i]
+        if n < MAX_CANDIDATES:
+            self.v_cand[i, n] = j
+            self.v_ncand[i] = n + 1
+        else:
+            self.r_overflow[r] = 1
 
     @ti.func
     def _centre_of_mass(self, r):
