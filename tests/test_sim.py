@@ -128,6 +128,19 @@ def test_a_robot_does_not_depend_on_its_batch_mates():
     assert crowd.steps[1] == alone.steps[0]
 
 
+def test_a_batch_runs_on_a_larger_engine_already_built_with_the_same_numbers(monkeypatch):
+    from softregen.sim import api
+
+    alone = simulate([walker()], SHORT)
+    monkeypatch.setattr(api, "_ENGINES", {})  # a fresh process, as far as engines go
+    big = [block((9, 9, 9)) for _ in range(6)]  # 4374 voxels: more than the smallest engine holds
+    simulate(big, replace(SHORT, sim_time=0.011))
+    assert len(api._ENGINES) == 1
+    again = simulate([walker()], SHORT)
+    assert len(api._ENGINES) == 1  # reused, not a smaller engine compiled
+    assert again.distance[0] == alone.distance[0] and again.steps[0] == alone.steps[0]
+
+
 def test_both_drivers_give_the_same_numbers():
     # one robot per thread for many steps (CPU default) and one step of the whole batch at a
     # time (GPU default) run the same functions in the same order per robot

@@ -70,21 +70,34 @@ def _bucket(n: int, lo: int) -> int:
 
 
 def _engine(batch):
-    """An Engine with room for the batch. Capacities are powers of two in robots and voxels
-    only (links and surface voxels are bounded by the voxels), so an evolution run meets few
-    distinct sizes: each new size compiles the kernels once per process (about 2 s from the
-    offline cache, 20-60 s cold)."""
+    """An Engine with room for the batch: the smallest one already built that fits (and is
+    not 16 times larger: loading copies an engine's whole fields), else a new one.
+
+    New capacities are powers of two in robots and voxels only (links and surface voxels are
+    bounded by the voxels). Each new engine compiles the kernels once per process (about 2 s
+    from the offline cache, 20-60 s cold), so an evolution run, whose batches wander across a
+    few sizes, builds each size once and runs smaller batches on a larger engine already
+    built. Which engine runs a batch does not change its numbers.
+    """
     from .kernels import Engine
 
+    def fits(key):
+        r, v, links, surface = key
+        return (batch.n_robots <= r and batch.n_voxels <= v and batch.n_links + LANES <= links
+                and len(batch.surf_list) <= surface)
+
     robots, voxels = _bucket(batch.n_robots, 64), _bucket(batch.n_voxels, 4096)
+    built = sorted((k for k in _ENGINES if fits(k) and k[0] * k[1] <= 16 * robots * voxels),
+                   key=lambda k: (k[0] * k[1], k))
+    if built:
+        return _ENGINES[built[0]]
     # a voxel owns at most its three positive-side links; each robot pads each axis to whole
     # packets; one zero packet more, which missing links read
     links = 3 * voxels + 3 * (LANES - 1) * robots + LANES
     links += -links % LANES
     key = (robots, voxels, links, voxels)
-    assert batch.n_links + LANES <= links and len(batch.surf_list) <= voxels
-    if key not in _ENGINES:
-        _ENGINES[key] = Engine(*key)
+    assert fits(key)
+    _ENGINES[key] = Engine(*key)
     return _ENGINES[key]
 
 
