@@ -15,11 +15,12 @@ step, applied to every cell at once:
 The state is kept channels-last, ``(B, Z, Y, X, C)``, matching ``m[z, y, x]`` morphologies.
 A 7x7x7 grid is tiny, so memory traffic and per-operation overhead, not arithmetic, set the
 speed. The step works on the state as one (cells, C) matrix: its (B, C, Z, Y, X) view is
-channels-last memory, which the oneDNN conv3d takes without a copy (about 1.4x faster than
-gathering the 27 neighbourhoods and multiplying, see bench/nca_train.py), the 1x1x1 layers
-are plain matrix products on it, and the alive max-pools are separable maxima of the alive
-column. ``conv_step`` is the same step written plainly with ``conv3d`` and ``max_pool3d``;
-the tests check the two agree.
+channels-last memory, which the oneDNN conv3d takes without a copy, the 1x1x1 layers are
+plain matrix products on it, and the alive masks are average pools of the 0/1 alive
+indicator. Training runs the unrolled steps as one autograd function with a hand-written
+backward (see ``_Unrolled``; bench/nca_train.py times the alternatives). ``conv_step`` is the
+same step written plainly with ``conv3d`` and ``max_pool3d``; the tests check the two agree,
+values and gradients.
 Parameters are stored in Conv3d layout, so a model is also a plain convolutional NCA.
 """
 
@@ -86,15 +87,150 @@ class NCAConfig:
         return cls(**{**d, "update_widths": tuple(d["update_widths"])})
 
 
-def _max3x3x3(v: torch.Tensor) -> torch.Tensor:
-    """3x3x3 maximum (stride 1, outside = -inf) of a (B, Z, Y, X) tensor, one axis at a time."""
-    for d in (1, 2, 3):
-        n = v.shape[d]
-        pad = [0] * 6
-        pad[2 * (3 - d)] = pad[2 * (3 - d) + 1] = 1
-        vp = F.pad(v, pad, value=float("-inf"))
-        v = torch.maximum(torch.maximum(vp.narrow(d, 0, n), vp.narrow(d, 1, n)), vp.narrow(d, 2, n))
-    return v
+def _any_alive(alive: torch.Tensor, grid, threshold: float) -> torch.Tensor:
+    """(cells,) bools: whether any cell of each 3x3x3 neighbourhood (cells outside the grid
+    count as dead) has an alive value above ``threshold``, for an alive column of a (cells, C)
+    state. This is ``max_pool3d(alive) > threshold``, computed as an average pool of the 0/1
+    indicator (positive exactly when one neighbour is set): one pooling op instead of the
+    separable maxima."""
+    B, Z, Y, X = grid
+    live = F.pad((alive > threshold).to(alive.dtype).view(B, 1, Z, Y, X), (1, 1, 1, 1, 1, 1))
+    return F.avg_pool3d(live, 3, stride=1).view(-1) > 0
+
+
+class _Net:
+    """The parameters of one NCA in the layouts the hand-written step uses, for a batch grid.
+
+    The depthwise perception (output channel ``m c + k`` from input channel ``c``) runs as a
+    one-to-one depthwise convolution of the state with each channel repeated ``m`` times:
+    oneDNN's depthwise kernel is fast only with one output per input channel (its grouped
+    forward and, more so, its backward are several times slower on a 7x7x7 batch). Its input
+    gradient is the same one-to-one convolution with the flipped kernels, followed by a 0/1
+    matrix that sums each channel's ``m`` outputs.
+    """
+
+    def __init__(self, perception, weights, biases, depthwise: bool, grid):
+        self.grid = grid
+        self.depthwise = depthwise
+        self.perception = perception
+        self.weights = list(weights)                      # (out, in)
+        self.weights_t = [w.t() for w in self.weights]    # (in, out), for addmm
+        self.biases = list(biases)
+        out_c, in_c = perception.shape[0], perception.shape[1]
+        self.channels = out_c // 3 if depthwise else in_c
+        C = self.channels
+        if depthwise:
+            self.flipped = perception.flip(2, 3, 4)
+            fold = torch.zeros(out_c, C, dtype=perception.dtype, device=perception.device)
+            fold[torch.arange(out_c), torch.arange(out_c) // (out_c // C)] = 1.0
+            self.fold = fold
+        else:
+            self.flipped = perception.transpose(0, 1).flip(2, 3, 4).contiguous()
+
+    def grid5(self, v: torch.Tensor) -> torch.Tensor:
+        """The (B, n, Z, Y, X) channels-last view of a (cells, n) matrix."""
+        B, Z, Y, X = self.grid
+        return v.view(B, Z, Y, X, v.shape[1]).permute(0, 4, 1, 2, 3)
+
+    @staticmethod
+    def cells(v5: torch.Tensor) -> torch.Tensor:
+        """The (cells, n) matrix of a (B, n, Z, Y, X) tensor (a view when channels-last)."""
+        return v5.permute(0, 2, 3, 4, 1).reshape(-1, v5.shape[1])
+
+    def perceive(self, s: torch.Tensor) -> torch.Tensor:
+        """(cells, 3C) perception of a (cells, C) state (zero padding outside the grid)."""
+        if not self.depthwise:
+            return self.cells(F.conv3d(self.grid5(s), self.perception, padding=1))
+        M, C = s.shape
+        m = self.perception.shape[0] // C
+        wide = s[:, :, None].expand(M, C, m).reshape(M, m * C)
+        return self.cells(F.conv3d(self.grid5(wide), self.perception, padding=1, groups=m * C))
+
+    def perception_input_grad(self, dp: torch.Tensor, base: torch.Tensor) -> torch.Tensor:
+        """``base`` plus the gradient with respect to the state, given dp = d loss / d perception."""
+        if not self.depthwise:
+            return base + self.cells(F.conv3d(self.grid5(dp), self.flipped, padding=1))
+        spread = F.conv3d(self.grid5(dp), self.flipped, padding=1, groups=dp.shape[1])
+        return torch.addmm(base, self.cells(spread), self.fold)
+
+    def perception_weight_grad(self, dp: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+        groups = self.channels if self.depthwise else 1
+        return torch.ops.aten.convolution_backward(
+            self.grid5(dp), self.grid5(s), self.perception, None, [1, 1, 1], [1, 1, 1], [1, 1, 1],
+            False, [0, 0, 0], groups, [False, True, False])[1]
+
+
+def _step(s: torch.Tensor, fire: torch.Tensor, net: _Net, dead: torch.Tensor, config: "NCAConfig",
+          saved: list | None = None) -> torch.Tensor:
+    """One NCA update of a (cells, C) state; ``fire`` (cells, 1) is the stochastic-update mask.
+    With ``saved``, appends what the backward needs: (state, layer inputs, masked last hidden
+    layer, live mask)."""
+    thr, a = config.alive_threshold, config.alive
+    pre = _any_alive(s[:, a], net.grid, thr)
+    inputs = [net.perceive(s)]
+    h = inputs[0]
+    for i, (w, b) in enumerate(zip(net.weights_t[:-1], net.biases)):
+        h = torch.relu(torch.addmm(b, h, w))
+        if i < len(net.biases) - 1:
+            inputs.append(h)
+    # Masking the last hidden layer equals masking the increment (the layer is linear, no bias).
+    h = h * fire
+    s_new = torch.addmm(s, h, net.weights_t[-1])
+    live = pre & _any_alive(s_new[:, a], net.grid, thr)
+    if saved is not None:
+        saved.append((s, inputs, h, live))
+    return torch.where(live[:, None], s_new, dead)
+
+
+def _step_backward(g: torch.Tensor, saved, net: _Net, grads: list, need_state_grad: bool):
+    """Backpropagate d loss / d (new state) ``g`` through one step saved by ``_step``: adds the
+    parameter gradients to ``grads`` (perception, weights..., biases...) and returns
+    d loss / d (old state), or None without ``need_state_grad``."""
+    s, inputs, h, live = saved
+    g = g * live[:, None].to(g.dtype)                # dead cells are constant
+    n = len(net.weights)
+    g_w, g_b = grads[1:1 + n], grads[1 + n:]
+    g_w[-1].addmm_(g.t(), h)
+    d = torch.ops.aten.threshold_backward(g @ net.weights[-1], h, 0)
+    for i in range(n - 2, -1, -1):
+        g_w[i].addmm_(d.t(), inputs[i])
+        g_b[i].add_(d.sum(0))
+        d = d @ net.weights[i]
+        if i > 0:
+            d = torch.ops.aten.threshold_backward(d, inputs[i], 0)
+    grads[0].add_(net.perception_weight_grad(d, s))
+    return net.perception_input_grad(d, g) if need_state_grad else None
+
+
+class _Unrolled(torch.autograd.Function):
+    """Several NCA steps with a hand-written backward (no autograd graph per operation: on a
+    7x7x7 batch the per-operation bookkeeping of autograd costs as much as the arithmetic)."""
+
+    @staticmethod
+    def forward(ctx, x, fires, config, grid, *params):
+        n = len(config.update_widths) + 1
+        net = _Net(params[0], params[1:1 + n], params[1 + n:], config.perception == "depthwise", grid)
+        dead = torch.zeros(x.shape[1], dtype=x.dtype, device=x.device)
+        dead[EMPTY] = 1.0
+        saved = []
+        s = x
+        for t in range(fires.shape[0]):
+            s = _step(s, fires[t], net, dead, config, saved)
+        ctx.net, ctx.saved = net, saved
+        return s
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, g):
+        net, saved = ctx.net, ctx.saved
+        params = [net.perception, *net.weights, *net.biases]
+        grads = [torch.zeros_like(p) for p in params]
+        need_x = ctx.needs_input_grad[0]
+        g = g.contiguous()
+        for t in range(len(saved) - 1, -1, -1):
+            g = _step_backward(g, saved[t], net, grads, need_state_grad=t > 0 or need_x)
+        del ctx.saved
+        return (g if need_x else None, None, None, None, *grads)
 
 
 class NCA(torch.nn.Module):
@@ -144,26 +280,16 @@ class NCA(torch.nn.Module):
         else:
             fires = (torch.rand(steps, 1, M, generator=generator, device=x.device) < cfg.fire_rate).to(x.dtype)
             fires = fires.view(steps, M, 1)
-        groups = C if cfg.perception == "depthwise" else 1
-        wts = [w.t() for w in self.weights]
-        bs = list(self.biases)
-        dead = self.dead_state(x.dtype, x.device)
-        thr, a = cfg.alive_threshold, cfg.alive
-        # The state as a (cells, C) matrix; its (B, C, Z, Y, X) view is channels-last memory,
-        # which the conv3d perception takes as it is and returns in the same layout.
+        grid = (B, Z, Y, X)
+        params = [self.perception, *self.weights, *self.biases]
         s = x.contiguous().view(M, C)
-        for t in range(steps):
-            with torch.no_grad():
-                pre = _max3x3x3(s[:, a].reshape(B, Z, Y, X)).view(M) > thr
-            p = F.conv3d(s.view(B, Z, Y, X, C).permute(0, 4, 1, 2, 3), self.perception, padding=1, groups=groups)
-            h = torch.relu(torch.addmm(bs[0], p.permute(0, 2, 3, 4, 1).reshape(M, 3 * C), wts[0]))
-            for w, b in zip(wts[1:-1], bs[1:]):
-                h = torch.relu(torch.addmm(b, h, w))
-            # Masking the last hidden layer equals masking the increment (the layer is linear, no bias).
-            s_new = torch.addmm(s, h * fires[t], wts[-1])
-            with torch.no_grad():
-                post = _max3x3x3(s_new[:, a].reshape(B, Z, Y, X)).view(M) > thr
-            s = torch.where((pre & post)[:, None], s_new, dead)
+        if torch.is_grad_enabled() and (x.requires_grad or any(p.requires_grad for p in params)):
+            s = _Unrolled.apply(s, fires, cfg, grid, *params)
+        else:
+            net = _Net(self.perception, self.weights, self.biases, cfg.perception == "depthwise", grid)
+            dead = self.dead_state(x.dtype, x.device)
+            for t in range(steps):
+                s = _step(s, fires[t], net, dead, cfg)
         return s.view(B, Z, Y, X, C)
 
     def conv_step(self, x: torch.Tensor, fire: torch.Tensor) -> torch.Tensor:

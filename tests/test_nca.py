@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from softregen.nca import NCA, NCAConfig, _max3x3x3, grow, load_model, save_model, seed_state, types
+from softregen.nca import NCA, NCAConfig, _any_alive, grow, load_model, save_model, seed_state, types
 
 CONFIGS = [NCAConfig.released(), NCAConfig.paper_text(), NCAConfig(update_widths=(8,))]
 
@@ -30,17 +30,18 @@ def test_fast_step_matches_conv3d_step(config, shape):
     torch.testing.assert_close(fast, ref, rtol=1e-5, atol=1e-5)
 
 
-@pytest.mark.parametrize("config", CONFIGS[:2], ids=["released", "paper_text"])
-def test_fast_gradients_match_conv3d_gradients(config):
+@pytest.mark.parametrize("config", CONFIGS, ids=["released", "paper_text", "one_layer"])
+def test_hand_written_backward_matches_autograd_through_conv3d_steps(config):
     shape = (4, 4, 4)
     model = NCA(config, seed=5)
-    x = random_state(shape, config, seed=2)
+    x = random_state(shape, config, seed=2).requires_grad_()
     fire = torch.rand(3, 2, *shape, generator=torch.Generator().manual_seed(4)) < 0.5
 
     def grads(run):
         model.zero_grad()
-        run()[..., :5].square().sum().backward()
-        return [p.grad.clone() for p in model.parameters()]
+        x.grad = None
+        run()[..., :6].square().sum().backward()
+        return [p.grad.clone() for p in model.parameters()] + [x.grad.clone()]
 
     def reference():
         h = x
@@ -50,6 +51,15 @@ def test_fast_gradients_match_conv3d_gradients(config):
 
     for a, b in zip(grads(lambda: model(x, 3, fire_masks=fire)), grads(reference)):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
+
+
+def test_training_and_inference_paths_give_the_same_states():
+    model = NCA(seed=1)
+    x = random_state((5, 5, 5), model.config)
+    fire = torch.rand(4, 2, 5, 5, 5, generator=torch.Generator().manual_seed(0)) < 0.5
+    with torch.no_grad():
+        plain = model(x, 4, fire_masks=fire)
+    assert torch.equal(model(x, 4, fire_masks=fire), plain)
 
 
 def test_dead_cells_are_empty_and_zero():
@@ -104,10 +114,12 @@ def test_seed_state_has_one_soft_live_cell_at_the_centre():
 
 
 @pytest.mark.parametrize("shape", [(7, 7, 7), (3, 4, 5), (1, 6, 2)])
-def test_separable_alive_max_equals_max_pool3d(shape):
-    v = torch.randn(3, *shape, generator=torch.Generator().manual_seed(0)) - 0.5  # negatives too
-    ref = torch.nn.functional.max_pool3d(v[:, None], 3, stride=1, padding=1)[:, 0]
-    assert torch.equal(_max3x3x3(v), ref)
+def test_alive_pool_equals_max_pool3d(shape):
+    v = torch.randn(3, *shape, generator=torch.Generator().manual_seed(0)) * 0.3 - 0.45  # few above 0.1
+    ref = torch.nn.functional.max_pool3d(v[:, None], 3, stride=1, padding=1)[:, 0] > 0.1
+    got = _any_alive(v.reshape(-1), (3, *shape), 0.1).view(3, *shape)
+    assert ref.any() and not ref.all()
+    assert torch.equal(got, ref)
 
 
 def test_weights_are_normal_with_paper_std_and_zero_biases():
