@@ -5,13 +5,17 @@ NCA steps (the mean, 56, is used so that variants do equal work), loss, backward
 
 Variants:
   conv3d      a straightforward loop: NCA.conv_step (conv3d perception on channels-first
-              tensors, 1x1x1 conv3d layers, max_pool3d masks)
+              tensors, 1x1x1 conv3d layers, max_pool3d masks), autograd per op
   gather      the 27 neighbourhoods gathered with one index into a (C, 27, cells) array, the
               perception one batched matmul (depthwise) or one matmul (full), on (C, cells)
-  fast        softregen.nca: the (cells, C) state, whose (B, C, Z, Y, X) view is channels-last
-              memory, so oneDNN's conv3d runs without copies; 1x1x1 layers as addmm; separable
-              alive maxima
-  compile     the fast step under torch.compile (inductor; only with --compile)
+  autograd    the (cells, C) state, whose (B, C, Z, Y, X) view is channels-last memory, so
+              oneDNN's conv3d runs without copies; 1x1x1 layers as addmm; separable alive
+              maxima; autograd per op (softregen.nca before the hand-written backward)
+  fast        softregen.nca: the autograd step's layout, the depthwise perception as a
+              one-to-one depthwise conv of the repeated state, alive masks by average pooling,
+              and all steps one autograd function with a hand-written backward
+  compile     the autograd step under torch.compile (inductor, dynamic=False; only with
+              --compile; minutes to compile)
 Each at the released architecture (depthwise perception, 32-32) and the paper-text one (full
 perception, 64-64), with 1 and 2 torch threads; --parallel K also runs K trainings at once
 (separate processes, 1 thread each) and reports their summed rate.
@@ -101,6 +105,48 @@ def conv_forward(model, x, steps, gen):
     return x
 
 
+def _max3x3x3(v):
+    """3x3x3 maximum (outside = -inf) of a (B, Z, Y, X) tensor, one axis at a time."""
+    for d in (1, 2, 3):
+        n = v.shape[d]
+        pad = [0] * 6
+        pad[2 * (3 - d)] = pad[2 * (3 - d) + 1] = 1
+        vp = F.pad(v, pad, value=float("-inf"))
+        v = torch.maximum(torch.maximum(vp.narrow(d, 0, n), vp.narrow(d, 1, n)), vp.narrow(d, 2, n))
+    return v
+
+
+def autograd_step(model, s, fire, grid):
+    """One step of the channels-last (cells, C) layout with autograd per op (the previous
+    softregen.nca step)."""
+    cfg = model.config
+    B, Z, Y, X = grid
+    M, C = s.shape
+    groups = C if cfg.perception == "depthwise" else 1
+    wts = [w.t() for w in model.weights]
+    thr, a = cfg.alive_threshold, cfg.alive
+    with torch.no_grad():
+        pre = _max3x3x3(s[:, a].reshape(B, Z, Y, X)).view(M) > thr
+    p = F.conv3d(s.view(B, Z, Y, X, C).permute(0, 4, 1, 2, 3), model.perception, padding=1, groups=groups)
+    h = torch.relu(torch.addmm(model.biases[0], p.permute(0, 2, 3, 4, 1).reshape(M, 3 * C), wts[0]))
+    for w, b in zip(wts[1:-1], list(model.biases)[1:]):
+        h = torch.relu(torch.addmm(b, h, w))
+    s_new = torch.addmm(s, h * fire, wts[-1])
+    with torch.no_grad():
+        post = _max3x3x3(s_new[:, a].reshape(B, Z, Y, X)).view(M) > thr
+    return torch.where((pre & post)[:, None], s_new, model.dead_state(s.dtype))
+
+
+def autograd_forward(model, x, steps, gen, step=autograd_step):
+    B, Z, Y, X, C = x.shape
+    M = B * Z * Y * X
+    fires = (torch.rand(steps, M, 1, generator=gen) < model.config.fire_rate).to(x.dtype)
+    s = x.reshape(M, C)
+    for t in range(steps):
+        s = step(model, s, fires[t], (B, Z, Y, X))
+    return s.view(B, Z, Y, X, C)
+
+
 def time_training(variant: str, config: NCAConfig, threads: int, iters: int, warmup: int = 2) -> float:
     torch.set_num_threads(threads)
     model = NCA(config, seed=0)
@@ -114,13 +160,14 @@ def time_training(variant: str, config: NCAConfig, threads: int, iters: int, war
         run = lambda x: gather_forward(model, x, T, gen)  # noqa: E731
     elif variant == "fast":
         run = lambda x: model(x, T, generator=gen)  # noqa: E731
+    elif variant == "autograd":
+        run = lambda x: autograd_forward(model, x, T, gen)  # noqa: E731
     elif variant == "compile":
-        step = torch.compile(lambda x: model(x, 1, generator=None), dynamic=False)
-
-        def run(x):
-            for _ in range(T):
-                x = step(x)
-            return x
+        step = torch.compile(autograd_step, dynamic=False)
+        t0 = time.perf_counter()
+        run = lambda x: autograd_forward(model, x, T, gen, step=step)  # noqa: E731
+        run(x0).sum().backward()
+        print(f"# compile: first forward + backward {time.perf_counter() - t0:.0f} s", flush=True)
     else:
         raise ValueError(variant)
     for i in range(warmup + iters):
@@ -162,7 +209,7 @@ def main():
              "paper text (full, 64-64)": NCAConfig.paper_text()}
     print("# it/s: wall clock; cpu it/s: per second of this process's CPU time (less sensitive to load)")
     print(f"{'variant':10s} {'architecture':28s} {'threads':>7s} {'it/s':>7s} {'cpu it/s':>8s} {'20k steps (min)':>16s}")
-    variants = ["fast"] + ([] if args.skip_conv3d else ["gather", "conv3d"]) + (["compile"] if args.compile else [])
+    variants = ["fast", "autograd"] + ([] if args.skip_conv3d else ["gather", "conv3d"]) + (["compile"] if args.compile else [])
     if args.quick:
         archs = dict(list(archs.items())[:1])
     for variant in variants:

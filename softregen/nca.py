@@ -94,8 +94,10 @@ def _any_alive(alive: torch.Tensor, grid, threshold: float) -> torch.Tensor:
     indicator (positive exactly when one neighbour is set): one pooling op instead of the
     separable maxima."""
     B, Z, Y, X = grid
-    live = F.pad((alive > threshold).to(alive.dtype).view(B, 1, Z, Y, X), (1, 1, 1, 1, 1, 1))
-    return F.avg_pool3d(live, 3, stride=1).view(-1) > 0
+    live = (alive > threshold).to(alive.dtype).view(B, 1, Z, Y, X)
+    if min(Z, Y, X) >= 3:
+        return F.avg_pool3d(live, 3, stride=1, padding=1).view(-1) > 0
+    return F.avg_pool3d(F.pad(live, (1, 1, 1, 1, 1, 1)), 3, stride=1).view(-1) > 0  # (pooling needs >= 3 cells)
 
 
 class _Net:
@@ -187,7 +189,7 @@ def _step_backward(g: torch.Tensor, saved, net: _Net, grads: list, need_state_gr
     parameter gradients to ``grads`` (perception, weights..., biases...) and returns
     d loss / d (old state), or None without ``need_state_grad``."""
     s, inputs, h, live = saved
-    g = g * live[:, None].to(g.dtype)                # dead cells are constant
+    g = torch.where(live[:, None], g, 0.0)           # dead cells are constant
     n = len(net.weights)
     g_w, g_b = grads[1:1 + n], grads[1 + n:]
     g_w[-1].addmm_(g.t(), h)
