@@ -13,7 +13,8 @@ Variants:
               maxima; autograd per op (softregen.nca before the hand-written backward)
   fast        softregen.nca: the autograd step's layout, the depthwise perception as a
               one-to-one depthwise conv of the repeated state, alive masks by average pooling,
-              and all steps one autograd function with a hand-written backward
+              the update network on the firing cells only, and all steps one autograd
+              function with a hand-written backward
   compile     the autograd step under torch.compile (inductor, dynamic=False; only with
               --compile; minutes to compile)
 Each at the released architecture (depthwise perception, 32-32) and the paper-text one (full

@@ -165,22 +165,23 @@ class _Net:
 def _step(s: torch.Tensor, fire: torch.Tensor, net: _Net, dead: torch.Tensor, config: "NCAConfig",
           saved: list | None = None) -> torch.Tensor:
     """One NCA update of a (cells, C) state; ``fire`` (cells, 1) is the stochastic-update mask.
-    With ``saved``, appends what the backward needs: (state, layer inputs, masked last hidden
-    layer, live mask)."""
+
+    The update network runs on the firing cells only (about half; the others add nothing).
+    With ``saved``, appends what the backward needs: (state, firing cells, layer inputs, last
+    hidden layer, live mask)."""
     thr, a = config.alive_threshold, config.alive
     pre = _any_alive(s[:, a], net.grid, thr)
-    inputs = [net.perceive(s)]
-    h = inputs[0]
+    firing = fire.view(-1).nonzero().view(-1)
+    h = net.perceive(s).index_select(0, firing)
+    inputs = [h]
     for i, (w, b) in enumerate(zip(net.weights_t[:-1], net.biases)):
         h = torch.relu(torch.addmm(b, h, w))
         if i < len(net.biases) - 1:
             inputs.append(h)
-    # Masking the last hidden layer equals masking the increment (the layer is linear, no bias).
-    h = h * fire
-    s_new = torch.addmm(s, h, net.weights_t[-1])
+    s_new = s.index_add(0, firing, h @ net.weights_t[-1])
     live = pre & _any_alive(s_new[:, a], net.grid, thr)
     if saved is not None:
-        saved.append((s, inputs, h, live))
+        saved.append((s, firing, inputs, h, live))
     return torch.where(live[:, None], s_new, dead)
 
 
@@ -188,20 +189,22 @@ def _step_backward(g: torch.Tensor, saved, net: _Net, grads: list, need_state_gr
     """Backpropagate d loss / d (new state) ``g`` through one step saved by ``_step``: adds the
     parameter gradients to ``grads`` (perception, weights..., biases...) and returns
     d loss / d (old state), or None without ``need_state_grad``."""
-    s, inputs, h, live = saved
+    s, firing, inputs, h, live = saved
     g = torch.where(live[:, None], g, 0.0)           # dead cells are constant
     n = len(net.weights)
     g_w, g_b = grads[1:1 + n], grads[1 + n:]
-    g_w[-1].addmm_(g.t(), h)
-    d = torch.ops.aten.threshold_backward(g @ net.weights[-1], h, 0)
+    g_fire = g.index_select(0, firing)
+    g_w[-1].addmm_(g_fire.t(), h)
+    d = torch.ops.aten.threshold_backward(g_fire @ net.weights[-1], h, 0)
     for i in range(n - 2, -1, -1):
         g_w[i].addmm_(d.t(), inputs[i])
         g_b[i].add_(d.sum(0))
         d = d @ net.weights[i]
         if i > 0:
             d = torch.ops.aten.threshold_backward(d, inputs[i], 0)
-    grads[0].add_(net.perception_weight_grad(d, s))
-    return net.perception_input_grad(d, g) if need_state_grad else None
+    dp = d.new_zeros(s.shape[0], d.shape[1]).index_copy_(0, firing, d)
+    grads[0].add_(net.perception_weight_grad(dp, s))
+    return net.perception_input_grad(dp, g) if need_state_grad else None
 
 
 class _Unrolled(torch.autograd.Function):
