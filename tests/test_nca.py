@@ -62,6 +62,17 @@ def test_training_and_inference_paths_give_the_same_states():
     assert torch.equal(model(x, 4, fire_masks=fire), plain)
 
 
+def test_no_firing_cell_changes_only_the_dead_and_has_gradients():
+    model = NCA(seed=2)
+    x = random_state((4, 4, 4), model.config)
+    none = torch.zeros(2, 2, 4, 4, 4, dtype=torch.bool)
+    out = model(x, 2, fire_masks=none)
+    ref = model.conv_step(model.conv_step(x, none[0]), none[1])
+    torch.testing.assert_close(out, ref, rtol=0, atol=0)
+    out.sum().backward()  # no cell fired: zero gradients, and no error on the empty selections
+    assert all(torch.count_nonzero(p.grad) == 0 for p in model.parameters())
+
+
 def test_dead_cells_are_empty_and_zero():
     config = NCAConfig()
     model = NCA(config, seed=0)
