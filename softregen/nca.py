@@ -26,6 +26,7 @@ Parameters are stored in Conv3d layout, so a model is also a plain convolutional
 
 from __future__ import annotations
 
+import functools
 import pickle
 from dataclasses import asdict, dataclass
 
@@ -120,14 +121,21 @@ class _Net:
         self.biases = list(biases)
         out_c, in_c = perception.shape[0], perception.shape[1]
         self.channels = out_c // 3 if depthwise else in_c
-        C = self.channels
-        if depthwise:
-            self.flipped = perception.flip(2, 3, 4)
-            fold = torch.zeros(out_c, C, dtype=perception.dtype, device=perception.device)
-            fold[torch.arange(out_c), torch.arange(out_c) // (out_c // C)] = 1.0
-            self.fold = fold
-        else:
-            self.flipped = perception.transpose(0, 1).flip(2, 3, 4).contiguous()
+
+    @functools.cached_property
+    def flipped(self) -> torch.Tensor:
+        """The perception kernels for the input gradient (a convolution with flipped kernels)."""
+        if self.depthwise:
+            return self.perception.flip(2, 3, 4)
+        return self.perception.transpose(0, 1).flip(2, 3, 4).contiguous()
+
+    @functools.cached_property
+    def fold(self) -> torch.Tensor:
+        """(3C, C) 0/1 matrix summing the outputs of each input channel (depthwise)."""
+        out_c, C = self.perception.shape[0], self.channels
+        fold = torch.zeros(out_c, C, dtype=self.perception.dtype, device=self.perception.device)
+        fold[torch.arange(out_c), torch.arange(out_c) // (out_c // C)] = 1.0
+        return fold
 
     def grid5(self, v: torch.Tensor) -> torch.Tensor:
         """The (B, n, Z, Y, X) channels-last view of a (cells, n) matrix."""
