@@ -21,10 +21,13 @@ data/morphologies/walker.vxa: reference/voxelyze/voxelyze_3d_calibration.json
 	$(SOFTREGEN) convert "$<#3d-1-047" $@
 
 # --- evolution (issue 5; Figs. 3-4). Each run folder is made, or resumed, by `softregen
-# evolve`; each run's best robot is then simulated with its trajectory recorded. The scale is
-# far below the paper's (data/MANIFEST.md says what was run and how long it took).
+# evolve`; each run's best robot is then simulated with its trajectory recorded. Most runs are
+# far below the paper's scale (data/MANIFEST.md says what was run and how long it took).
 EVO := data/evolution
-EVO_2D := $(EVO)/demo_2d_ff_p50_g30_s0 $(foreach s,0 1 2 3 4 5,$(foreach n,ff lstm,$(EVO)/2d_$(n)_p30_g20_s$(s)))
+# 2d_ff_p300_g500_s0 is one run at the paper's scale (population 300, 500 generations: about
+# an hour on the 2-core machine), for Figs. 3a and 3c.
+EVO_2D := $(EVO)/2d_ff_p300_g500_s0 $(EVO)/demo_2d_ff_p50_g30_s0 \
+  $(foreach s,0 1 2 3 4 5,$(foreach n,ff lstm,$(EVO)/2d_$(n)_p30_g20_s$(s)))
 EVO_3D := $(foreach s,0 1 2 3,$(foreach n,ff lstm,$(EVO)/3d_$(n)_p12_g8_s$(s)))
 
 .PHONY: evolution-2d evolution-3d

@@ -16,7 +16,9 @@
 # random genomes on one longer run; (d) the evolved robots moving.
 #
 # At `SCALE=cached` the runs are read from `data/evolution/` (made by `softregen evolve`; see
-# `data/MANIFEST.md` for their scale, which is far below the paper's 10 runs of 300 x 500).
+# `data/MANIFEST.md` for their scale). Panels (a) and (c) use one run at the paper's scale
+# (population 300, 500 generations) where it is cached, else a shorter one; panels (b) and (d)
+# use the small-scale ff and LSTM runs (the paper: 10 runs of 300 x 500).
 # At `SCALE=tiny` four toy runs with a very short simulated time are made in a scratch folder.
 
 # %% tags=["parameters"]
@@ -32,6 +34,7 @@ import pandas as pd
 from softregen import evolve, render
 
 REBUILD = "make -f data.mk evolution-2d"
+LONG_RUNS = ("2d_ff_p300_g500_s0", "demo_2d_ff_p50_g30_s0")  # for (a) and (c), first finished one
 NETWORKS = {"ff": "feed forward", "lstm": "recurrent (LSTM)"}
 COLOURS = {"ff": "tab:blue", "lstm": "tab:red"}
 
@@ -42,8 +45,9 @@ if SCALE == "tiny":
     demo_path = run_paths[0]  # 2d_ff_s0
 else:
     root = paper.data_dir() / "evolution"
-    demo_path = paper.require(root / "demo_2d_ff_p50_g30_s0" / "generations.csv", REBUILD).parent
-    run_paths = sorted(p.parent for p in root.glob("2d_*_s*/generations.csv"))
+    finished = [root / n for n in LONG_RUNS if (root / n / "best_trajectory.npz").exists()]
+    demo_path = finished[0] if finished else paper.require(root / LONG_RUNS[-1] / "generations.csv", REBUILD).parent
+    run_paths = sorted(p.parent for p in root.glob("2d_*_s*/generations.csv") if p.parent.name not in LONG_RUNS)
     if not run_paths:
         raise paper.CacheError(f"no 2D evolution runs under {root}; rebuild them with: {REBUILD}")
 
@@ -58,7 +62,7 @@ pd.DataFrame([{"run": r.path.name, "network": r.config.network, "seed": r.seed,
 
 # %% [markdown]
 # ## (a) Development of an evolved robot
-# The best robot of the longest run, from the single soft seed cell (step 0) to step 10.
+# The best robot of the long run, from the single soft seed cell (step 0) to step 10.
 
 # %%
 g = int(demo.best["best_generation"])
@@ -100,7 +104,8 @@ ax.axhline(random_best, color="tab:orange", ls="--", lw=1,
 ax.axhline(random_median, color="tab:orange", ls=":", lw=1, label="median random genome")
 ax.set_xlabel("generation")
 ax.set_ylabel("fitness (voxel lengths)")
-ax.set_title(f"(c) {demo.path.name}", fontsize=10)
+ax.set_title(f"(c) {demo.path.name}: population {demo.config.population}, "
+             f"{len(t)} generations", fontsize=10)
 ax.legend(fontsize=7, loc="lower right")
 paper.save_figure(fig, "fig3c_evolution_vs_random_2d")
 pd.DataFrame([{"run": demo.path.name, "random best": random_best, "random median": random_median,
