@@ -15,8 +15,10 @@
 # bootstrapped 95 % CI, feed-forward vs recurrent; (c) the best grown robots and how they move.
 #
 # At `SCALE=cached` the runs are read from `data/evolution/` (made by `softregen evolve`; see
-# `data/MANIFEST.md` for their scale, far below the paper's 24 runs of 100 x 300). At
-# `SCALE=tiny` four toy runs with a very short simulated time are made in a scratch folder.
+# `data/MANIFEST.md` for their scale). Panel (b) compares small-scale ff and LSTM runs (the
+# paper: 24 runs of 100 x 300); a run at the paper's scale, where one is cached and finished,
+# gives panel (a) and comes first in (c). At `SCALE=tiny` four toy runs with a very short
+# simulated time are made in a scratch folder.
 
 # %% tags=["parameters"]
 from softregen import paper
@@ -31,6 +33,7 @@ import pandas as pd
 from softregen import evolve, render
 
 REBUILD = "make -f data.mk evolution-3d"
+LONG_RUNS = ("3d_ff_p100_g300_s0",)  # at the paper's scale, kept out of (b)
 NETWORKS = {"ff": "feed forward", "lstm": "recurrent (LSTM)"}
 COLOURS = {"ff": "tab:blue", "lstm": "tab:red"}
 
@@ -38,9 +41,11 @@ if SCALE == "tiny":
     run_paths = paper.toy_evolution_runs("fig_evolution_3d", 3, NETWORKS,
                                          population=4, generations=2, sim_time=0.01, settle_time=0.005)
     root = run_paths[0].parent
+    long_runs = []
 else:
     root = paper.data_dir() / "evolution"
-    run_paths = sorted(p.parent for p in root.glob("3d_*_s*/generations.csv"))
+    run_paths = sorted(p.parent for p in root.glob("3d_*_s*/generations.csv") if p.parent.name not in LONG_RUNS)
+    long_runs = [evolve.load_run(root / n) for n in LONG_RUNS if (root / n / "best_trajectory.npz").exists()]
     if not run_paths:
         raise paper.CacheError(f"no 3D evolution runs under {root}; rebuild them with: {REBUILD}")
 
@@ -50,16 +55,17 @@ runs = [r for r in runs if len(r.generations) == r.config.generations] or runs
 pd.DataFrame([{"run": r.path.name, "network": r.config.network, "seed": r.seed,
                "population": r.config.population, "generations done": len(r.generations),
                "of": r.config.generations, "best fitness": r.generations["best_so_far"].iloc[-1],
-               "voxels of best": int(r.generations["best_voxels"].iloc[-1])} for r in runs])
+               "voxels of best": int(r.generations["best_voxels"].iloc[-1])} for r in long_runs + runs])
 
 # %% [markdown]
 # ## (a) Development of an evolved robot
-# The best robot over all runs, from the single soft seed cell (step 0) to step 10. (The
+# The best robot of the paper-scale run (else of all runs), from the single soft seed cell
+# (step 0) to step 10. (The
 # authors' code then removes voxels with no face neighbour; the simulated body is the last
 # panel after that pruning.)
 
 # %%
-best_run = max(runs, key=lambda r: r.generations["best_so_far"].iloc[-1])
+best_run = long_runs[0] if long_runs else max(runs, key=lambda r: r.generations["best_so_far"].iloc[-1])
 g = int(best_run.best["best_generation"])
 history = list(best_run.best["history_types"])
 fig = plt.figure(figsize=(16, 2.2))
@@ -91,7 +97,7 @@ summary
 # real displacement), from `softregen grow RUN --trajectory`.
 
 # %%
-shown = [r for r in runs if (r.path / "best_trajectory.npz").exists()][:5]
+shown = [r for r in long_runs + runs if (r.path / "best_trajectory.npz").exists()][:5]
 if not shown:
     raise paper.CacheError(f"no best_trajectory.npz under {root}; rebuild them with: {REBUILD}")
 fig = plt.figure(figsize=(11, 2.3 * len(shown)))
