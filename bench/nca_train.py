@@ -11,10 +11,15 @@ Variants:
   autograd    the (cells, C) state, whose (B, C, Z, Y, X) view is channels-last memory, so
               oneDNN's conv3d runs without copies; 1x1x1 layers as addmm; separable alive
               maxima; autograd per op (softregen.nca before the hand-written backward)
-  fast        softregen.nca: the autograd step's layout, the depthwise perception as a
-              one-to-one depthwise conv of the repeated state, alive masks by average pooling,
-              the update network on the firing cells only, and all steps one autograd
-              function with a hand-written backward
+  compiled    softregen.nca's training path on the CPU: the unrolled steps as compiled numba
+              loops (softregen.nca_cpu), forward in one call and backward in another; the
+              perception and update network on the firing cells only, the backward on the
+              cells that fired and stayed alive, BLAS (one thread) for the update layers
+  tensor      softregen.nca's tensor-op path (compiled_cpu=False; the training path on other
+              devices): the autograd step's layout, the depthwise perception as a one-to-one
+              depthwise conv of the repeated state, alive masks by average pooling, the
+              update network on the firing cells only, and all steps one autograd function
+              with a hand-written backward
   compile     the autograd step under torch.compile (inductor, dynamic=False; only with
               --compile; minutes to compile)
 Each at the released architecture (depthwise perception, 32-32) and the paper-text one (full
@@ -159,8 +164,10 @@ def time_training(variant: str, config: NCAConfig, threads: int, iters: int, war
         run = lambda x: conv_forward(model, x, T, gen)  # noqa: E731
     elif variant == "gather":
         run = lambda x: gather_forward(model, x, T, gen)  # noqa: E731
-    elif variant == "fast":
-        run = lambda x: model(x, T, generator=gen)  # noqa: E731
+    elif variant == "compiled":
+        run = lambda x: model(x, T, generator=gen, compiled_cpu=True)  # noqa: E731
+    elif variant == "tensor":
+        run = lambda x: model(x, T, generator=gen, compiled_cpu=False)  # noqa: E731
     elif variant == "autograd":
         run = lambda x: autograd_forward(model, x, T, gen)  # noqa: E731
     elif variant == "compile":
@@ -210,7 +217,7 @@ def main():
              "paper text (full, 64-64)": NCAConfig.paper_text()}
     print("# it/s: wall clock; cpu it/s: per second of this process's CPU time (less sensitive to load)")
     print(f"{'variant':10s} {'architecture':28s} {'threads':>7s} {'it/s':>7s} {'cpu it/s':>8s} {'20k steps (min)':>16s}")
-    variants = ["fast", "autograd"] + ([] if args.skip_conv3d else ["gather", "conv3d"]) + (["compile"] if args.compile else [])
+    variants = ["compiled", "tensor", "autograd"] + ([] if args.skip_conv3d else ["gather", "conv3d"]) + (["compile"] if args.compile else [])
     if args.quick:
         archs = dict(list(archs.items())[:1])
     for variant in variants:
@@ -224,7 +231,7 @@ def main():
         ctx = mp.get_context("spawn")
         with ctx.Pool(args.parallel) as pool:
             t0 = time.perf_counter()
-            rates = [r[0] for r in pool.map(_worker, [("fast", cfg, 1, args.iters)] * args.parallel)]
+            rates = [r[0] for r in pool.map(_worker, [("compiled", cfg, 1, args.iters)] * args.parallel)]
             wall = time.perf_counter() - t0
         print(f"parallel: {args.parallel} trainings x 1 thread, released: per training "
               f"{', '.join(f'{r:.2f}' for r in rates)} it/s, summed {sum(rates):.2f} it/s (wall {wall:.0f} s)")

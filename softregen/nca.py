@@ -246,6 +246,48 @@ class _Unrolled(torch.autograd.Function):
         return (g if need_x else None, None, None, None, *grads)
 
 
+COMPILED_CPU = True  # train through softregen.nca_cpu on the CPU (see NCA.forward)
+
+
+def _cpu_float32(*tensors) -> bool:
+    return all(t.device.type == "cpu" and t.dtype == torch.float32 for t in tensors)
+
+
+class _UnrolledCPU(torch.autograd.Function):
+    """The same steps as ``_Unrolled``, run by the compiled loops of ``softregen.nca_cpu``
+    (float32 tensors on the CPU): one call forward, one backward."""
+
+    @staticmethod
+    def forward(ctx, x, fires, config, grid, *params):
+        from . import nca_cpu
+
+        n = len(config.update_widths) + 1
+        depthwise = config.perception == "depthwise"
+        arrays = [p.detach().numpy() for p in params]
+        wp, weights, biases = nca_cpu.pack(arrays[0], arrays[1:1 + n], arrays[1 + n:], depthwise)
+        nb = nca_cpu.neighbours(tuple(grid))
+        fire = (fires.reshape(fires.shape[0], -1) > 0).numpy()
+        saved = nca_cpu.forward(x.detach().numpy(), fire, nb, wp, depthwise, weights, biases,
+                                np.float32(config.alive_threshold), config.alive, EMPTY)
+        ctx.kernel_args = (saved, nb, wp, depthwise, weights, config.channels)
+        M = x.shape[0]
+        return torch.from_numpy(saved[0][-1, :M].copy())
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, g):
+        from . import nca_cpu
+
+        (states, lives, foff, fidx, acts), nb, wp, depthwise, weights, C = ctx.kernel_args
+        del ctx.kernel_args
+        gx, gwp, gw, gb = nca_cpu.backward(g.contiguous().numpy(), states, lives, foff, fidx, acts,
+                                           nb, wp, depthwise, weights)
+        grads = [torch.from_numpy(nca_cpu.unpack_perception_grad(gwp, depthwise, C))]
+        grads += [torch.from_numpy(np.ascontiguousarray(w.T)) for w in gw]
+        grads += [torch.from_numpy(b) for b in gb]
+        return (torch.from_numpy(gx) if ctx.needs_input_grad[0] else None, None, None, None, *grads)
+
+
 class NCA(torch.nn.Module):
     """The regeneration NCA. Parameters are in Conv3d layout:
 
@@ -277,11 +319,16 @@ class NCA(torch.nn.Module):
         return d
 
     def forward(self, x: torch.Tensor, steps: int = 1, *, generator: torch.Generator | None = None,
-                fire_masks: torch.Tensor | None = None) -> torch.Tensor:
+                fire_masks: torch.Tensor | None = None, compiled_cpu: bool | None = None) -> torch.Tensor:
         """Run ``steps`` updates on a (B, Z, Y, X, C) state and return the new state.
 
         ``generator`` draws the stochastic-update masks; ``fire_masks`` (steps, B, Z, Y, X) of
         bools replaces them (used by the tests to compare against ``conv_step``).
+
+        With gradients, the steps run as one autograd function: on float32 CPU tensors the
+        compiled loops of ``softregen.nca_cpu`` (unless ``compiled_cpu`` is False, or
+        ``COMPILED_CPU`` is off), otherwise the tensor-op ``_Unrolled``. The two agree to float
+        rounding. Without gradients (growth, regrowth, evaluation) the tensor-op step runs.
         """
         cfg = self.config
         if x.ndim != 5 or x.shape[-1] != cfg.channels:
@@ -297,7 +344,8 @@ class NCA(torch.nn.Module):
         params = [self.perception, *self.weights, *self.biases]
         s = x.contiguous().view(M, C)
         if torch.is_grad_enabled() and (x.requires_grad or any(p.requires_grad for p in params)):
-            s = _Unrolled.apply(s, fires, cfg, grid, *params)
+            compiled = (compiled_cpu if compiled_cpu is not None else COMPILED_CPU) and _cpu_float32(s, *params)
+            s = (_UnrolledCPU if compiled else _Unrolled).apply(s, fires, cfg, grid, *params)
         else:
             net = _Net(self.perception, self.weights, self.biases, cfg.perception == "depthwise", grid)
             dead = self.dead_state(x.dtype, x.device)

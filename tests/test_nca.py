@@ -30,8 +30,9 @@ def test_fast_step_matches_conv3d_step(config, shape):
     torch.testing.assert_close(fast, ref, rtol=1e-5, atol=1e-5)
 
 
+@pytest.mark.parametrize("compiled", [False, True], ids=["tensor_ops", "compiled_cpu"])
 @pytest.mark.parametrize("config", CONFIGS, ids=["released", "paper_text", "one_layer"])
-def test_hand_written_backward_matches_autograd_through_conv3d_steps(config):
+def test_hand_written_backward_matches_autograd_through_conv3d_steps(config, compiled):
     shape = (4, 4, 4)
     model = NCA(config, seed=5)
     x = random_state(shape, config, seed=2).requires_grad_()
@@ -49,7 +50,7 @@ def test_hand_written_backward_matches_autograd_through_conv3d_steps(config):
             h = model.conv_step(h, fire[t])
         return h
 
-    for a, b in zip(grads(lambda: model(x, 3, fire_masks=fire)), grads(reference)):
+    for a, b in zip(grads(lambda: model(x, 3, fire_masks=fire, compiled_cpu=compiled)), grads(reference)):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
 
 
@@ -59,14 +60,61 @@ def test_training_and_inference_paths_give_the_same_states():
     fire = torch.rand(4, 2, 5, 5, 5, generator=torch.Generator().manual_seed(0)) < 0.5
     with torch.no_grad():
         plain = model(x, 4, fire_masks=fire)
-    assert torch.equal(model(x, 4, fire_masks=fire), plain)
+    assert torch.equal(model(x, 4, fire_masks=fire, compiled_cpu=False), plain)
+    # the compiled loops sum in another order: equal to float rounding
+    torch.testing.assert_close(model(x, 4, fire_masks=fire, compiled_cpu=True), plain, rtol=1e-5, atol=1e-5)
 
 
-def test_no_firing_cell_changes_only_the_dead_and_has_gradients():
+@pytest.mark.parametrize("config", CONFIGS[:2], ids=["released", "paper_text"])
+def test_compiled_and_tensor_op_training_agree_over_a_long_unroll(config):
+    """56 steps of a 7x7x7 batch, as in training: the compiled loops and the tensor-op
+    backward give the same state and gradients (to float rounding), and a rerun of the
+    compiled loops gives bit-identical ones."""
+    model = NCA(config, seed=0)
+    gen = torch.Generator().manual_seed(0)
+    x0 = random_state((7, 7, 7), config, batch=3, seed=4)
+    fire = torch.rand(56, 3, 7, 7, 7, generator=gen) < 0.5
+    weight = torch.randn(3, 7, 7, 7, config.channels, generator=gen)
+
+    def run(compiled):
+        model.zero_grad()
+        x = x0.clone().requires_grad_()
+        out = model(x, 56, fire_masks=fire, compiled_cpu=compiled)
+        (out * weight).sum().backward()
+        return [out.detach(), x.grad] + [p.grad.clone() for p in model.parameters()]
+
+    tensor_ops, compiled, again = run(False), run(True), run(True)
+    assert compiled[0][..., config.alive].gt(0.1).sum() > 30  # live cells remain, not an empty grid
+    for a, b, c in zip(tensor_ops, compiled, again):
+        assert torch.equal(b, c)
+        torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-4 * float(a.abs().max()))
+
+
+def test_training_runs_the_compiled_loops_on_cpu_unless_switched_off(monkeypatch):
+    from softregen import nca, nca_cpu
+
+    calls = []
+    real = nca_cpu.forward
+    monkeypatch.setattr(nca_cpu, "forward", lambda *a: calls.append(1) or real(*a))
+    model = NCA(seed=0)
+    x = seed_state((3, 3, 3), model.config, batch=1)
+    model(x, 2).sum().backward()
+    assert calls == [1]
+    monkeypatch.setattr(nca, "COMPILED_CPU", False)
+    model(x, 2).sum().backward()
+    with torch.no_grad():
+        model(x, 2)
+    assert calls == [1]
+    model.double()(x.double(), 2).sum().backward()   # float64 runs on tensor ops
+    assert calls == [1]
+
+
+@pytest.mark.parametrize("compiled", [False, True], ids=["tensor_ops", "compiled_cpu"])
+def test_no_firing_cell_changes_only_the_dead_and_has_gradients(compiled):
     model = NCA(seed=2)
     x = random_state((4, 4, 4), model.config)
     none = torch.zeros(2, 2, 4, 4, 4, dtype=torch.bool)
-    out = model(x, 2, fire_masks=none)
+    out = model(x, 2, fire_masks=none, compiled_cpu=compiled)
     ref = model.conv_step(model.conv_step(x, none[0]), none[1])
     torch.testing.assert_close(out, ref, rtol=0, atol=0)
     out.sum().backward()  # no cell fired: zero gradients, and no error on the empty selections
@@ -136,7 +184,7 @@ def test_alive_pool_equals_max_pool3d(shape):
 def test_weights_are_normal_with_paper_std_and_zero_biases():
     model = NCA(NCAConfig(update_widths=(64, 64)), seed=0)
     w = torch.cat([p.flatten() for n, p in model.named_parameters() if "bias" not in n])
-    assert abs(float(w.std()) - 0.1) < 0.01 and abs(float(w.mean())) < 0.01
+    assert abs(float(w.detach().std()) - 0.1) < 0.01 and abs(float(w.detach().mean())) < 0.01
     assert all((b == 0).all() for b in model.biases)
     assert len(model.biases) == 2 and len(model.weights) == 3  # last layer has no bias
 
