@@ -17,10 +17,11 @@ A 7x7x7 grid is tiny, so memory traffic and per-operation overhead, not arithmet
 speed. The step works on the state as one (cells, C) matrix: its (B, C, Z, Y, X) view is
 channels-last memory, which the oneDNN conv3d takes without a copy, the 1x1x1 layers are
 plain matrix products on it, and the alive masks are average pools of the 0/1 alive
-indicator. Training runs the unrolled steps as one autograd function with a hand-written
-backward (see ``_Unrolled``; bench/nca_train.py times the alternatives). ``conv_step`` is the
-same step written plainly with ``conv3d`` and ``max_pool3d``; the tests check the two agree,
-values and gradients.
+indicator. Training runs the unrolled steps as one autograd function: on the CPU the
+compiled loops of ``softregen.nca_cpu`` (``_UnrolledCPU``), elsewhere tensor ops with a
+hand-written backward (``_Unrolled``); bench/nca_train.py times them and the alternatives.
+``conv_step`` is the same step written plainly with ``conv3d`` and ``max_pool3d``; the tests
+check that all three agree, values and gradients.
 Parameters are stored in Conv3d layout, so a model is also a plain convolutional NCA.
 """
 
