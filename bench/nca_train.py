@@ -2,8 +2,20 @@
 
 One iteration = one training step at the paper's settings: a 7x7x7 grid, batch 5, T ~ U[48, 64]
 NCA steps (the mean, 56, is used so that variants do equal work), loss, backward, Adam step.
+The batch is five grown bodies: the first states of the pool saved at the end of a cached
+training run (data/regen/legged-038/checkpoint.pt, a 59-voxel legged body), and the released
+architecture starts from that run's trained network, so the bodies stay alive through the
+unroll. (The compiled path's work grows with the live cells: timing it on seed states, which a
+random network soon kills, would flatter it.) The paper-text architecture, with no trained
+network, starts from random weights on the same states; the last column shows the fraction of
+the grid alive at the end.
 
 Variants:
+  train       whole steps of Algorithm 1 (softregen.train.Trainer resumed from that checkpoint:
+              pool sampling, the seed and two damaged states, T ~ U[48, 64], loss with the
+              run's terms, backward, gradient normalisation, Adam), through the compiled path;
+              the figure a training run sees (released architecture only)
+  train-tensor  the same through the tensor-op path
   conv3d      a straightforward loop: NCA.conv_step (conv3d perception on channels-first
               tensors, 1x1x1 conv3d layers, max_pool3d masks), autograd per op
   gather      the 27 neighbourhoods gathered with one index into a (C, 27, cells) array, the
@@ -39,22 +51,17 @@ import multiprocessing as mp
 import os
 import subprocess
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
-from softregen.nca import NCA, NCAConfig, seed_state
+from softregen.nca import NCA, NCAConfig
 from softregen.train import per_sample_loss
 
-SHAPE, BATCH, T = (7, 7, 7), 5, 56
-
-
-def _target():
-    m = torch.zeros(SHAPE, dtype=torch.long)
-    m[1:6, 2:5, 2:5] = 3
-    m[0:2, 1, 1] = 1
-    return m
+BATCH, T = 5, 56
+CHECKPOINT = Path(__file__).resolve().parents[1] / "data" / "regen" / "legged-038" / "checkpoint.pt"
 
 
 def gather_forward(model, x, steps, gen):
@@ -153,13 +160,27 @@ def autograd_forward(model, x, steps, gen, step=autograd_step):
     return s.view(B, Z, Y, X, C)
 
 
-def time_training(variant: str, config: NCAConfig, threads: int, iters: int, warmup: int = 2) -> float:
+def checkpoint() -> dict:
+    """The end of a cached training run: its pool (grown bodies), model and target."""
+    if not CHECKPOINT.exists():
+        raise SystemExit(f"{CHECKPOINT} is missing; rebuild it with "
+                         "`make -f data.mk data/regen/legged-038/model.pt`")
+    return torch.load(CHECKPOINT, map_location="cpu", weights_only=False)
+
+
+def time_training(variant: str, config: NCAConfig, threads: int, iters: int, warmup: int = 2):
+    """(it/s, CPU it/s, fraction of the grid alive at the end) of ``iters`` training steps."""
     torch.set_num_threads(threads)
+    ck = checkpoint()
+    if variant in ("train", "train-tensor"):
+        return time_trainer(ck, variant == "train", iters, warmup)
     model = NCA(config, seed=0)
+    if config == NCAConfig(**{**ck["config"]["nca"], "update_widths": tuple(ck["config"]["nca"]["update_widths"])}):
+        model.load_state_dict(ck["model"])             # the trained network keeps the bodies alive
     opt = torch.optim.Adam(model.parameters(), lr=2e-3)
-    target = _target()
+    target = torch.from_numpy(ck["target"].astype(np.int64))
     gen = torch.Generator().manual_seed(0)
-    x0 = seed_state(SHAPE, config, generator=gen, batch=BATCH)
+    x0 = ck["pool"][:BATCH].clone()
     if variant == "conv3d":
         run = lambda x: conv_forward(model, x, T, gen)  # noqa: E731
     elif variant == "gather":
@@ -189,7 +210,28 @@ def time_training(variant: str, config: NCAConfig, threads: int, iters: int, war
             for p in model.parameters():
                 p.grad /= p.grad.norm() + 1e-8
         opt.step()
-    return iters / (time.perf_counter() - t0), iters / (time.process_time() - c0)
+    return iters / (time.perf_counter() - t0), iters / (time.process_time() - c0), alive_fraction(out, config)
+
+
+def time_trainer(ck: dict, compiled: bool, iters: int, warmup: int):
+    """Whole steps of Algorithm 1 (softregen.train.Trainer), resumed from the checkpoint."""
+    from softregen import nca
+    from softregen.train import Trainer, TrainConfig
+
+    nca.COMPILED_CPU = compiled
+    trainer = Trainer(ck["target"], TrainConfig.from_dict(ck["config"]), seed=ck["seed"])
+    trainer.load_state_dict(ck)
+    for i in range(warmup + iters):
+        if i == warmup:
+            t0, c0 = time.perf_counter(), time.process_time()
+        trainer.train_step()
+    nca.COMPILED_CPU = True
+    return (iters / (time.perf_counter() - t0), iters / (time.process_time() - c0),
+            alive_fraction(trainer.pool, trainer.config.nca))
+
+
+def alive_fraction(states: torch.Tensor, config: NCAConfig) -> float:
+    return float((states.detach()[..., config.alive] > config.alive_threshold).float().mean())
 
 
 def _worker(args):
@@ -216,22 +258,27 @@ def main():
     archs = {"released (depthwise, 32-32)": NCAConfig.released(),
              "paper text (full, 64-64)": NCAConfig.paper_text()}
     print("# it/s: wall clock; cpu it/s: per second of this process's CPU time (less sensitive to load)")
-    print(f"{'variant':10s} {'architecture':28s} {'threads':>7s} {'it/s':>7s} {'cpu it/s':>8s} {'20k steps (min)':>16s}")
-    variants = ["compiled", "tensor", "autograd"] + ([] if args.skip_conv3d else ["gather", "conv3d"]) + (["compile"] if args.compile else [])
+    print(f"{'variant':12s} {'architecture':28s} {'threads':>7s} {'it/s':>7s} {'cpu it/s':>8s} "
+          f"{'20k steps (min)':>16s} {'alive':>6s}")
+    variants = (["train", "train-tensor", "compiled", "tensor", "autograd"]
+                + ([] if args.skip_conv3d else ["gather", "conv3d"]) + (["compile"] if args.compile else []))
     if args.quick:
         archs = dict(list(archs.items())[:1])
+        variants = ["train", "compiled"]
     for variant in variants:
         for name, cfg in archs.items():
+            if variant.startswith("train") and cfg != NCAConfig.released():
+                continue
             for threads in ((1,) if args.quick else (1, 2)):
-                rate, cpu_rate = time_training(variant, cfg, threads, args.iters)
-                print(f"{variant:10s} {name:28s} {threads:7d} {rate:7.2f} {cpu_rate:8.2f} {20000 / rate / 60:16.1f}",
-                      flush=True)
+                rate, cpu_rate, alive = time_training(variant, cfg, threads, args.iters)
+                print(f"{variant:12s} {name:28s} {threads:7d} {rate:7.2f} {cpu_rate:8.2f} {20000 / rate / 60:16.1f} "
+                      f"{alive:6.2f}", flush=True)
     if args.parallel > 1:
         cfg = NCAConfig.released()
         ctx = mp.get_context("spawn")
         with ctx.Pool(args.parallel) as pool:
             t0 = time.perf_counter()
-            rates = [r[0] for r in pool.map(_worker, [("compiled", cfg, 1, args.iters)] * args.parallel)]
+            rates = [r[0] for r in pool.map(_worker, [("train", cfg, 1, args.iters)] * args.parallel)]
             wall = time.perf_counter() - t0
         print(f"parallel: {args.parallel} trainings x 1 thread, released: per training "
               f"{', '.join(f'{r:.2f}' for r in rates)} it/s, summed {sum(rates):.2f} it/s (wall {wall:.0f} s)")

@@ -265,27 +265,25 @@ class _UnrolledCPU(torch.autograd.Function):
         n = len(config.update_widths) + 1
         depthwise = config.perception == "depthwise"
         arrays = [p.detach().numpy() for p in params]
-        wp, weights, biases = nca_cpu.pack(arrays[0], arrays[1:1 + n], arrays[1 + n:], depthwise)
+        wp, weights, biases = nca_cpu.pack(arrays[0], arrays[1:1 + n], arrays[1 + n:], depthwise, config.channels)
         nb = nca_cpu.neighbours(tuple(grid))
         fire = (fires.reshape(fires.shape[0], -1) > 0).numpy()
         saved = nca_cpu.forward(x.detach().numpy(), fire, nb, wp, depthwise, weights, biases,
                                 np.float32(config.alive_threshold), config.alive, EMPTY)
         ctx.kernel_args = (saved, nb, wp, depthwise, weights, config.channels)
-        M = x.shape[0]
-        return torch.from_numpy(saved[0][-1, :M].copy())
+        return torch.from_numpy(saved.final.copy())
 
     @staticmethod
     @torch.autograd.function.once_differentiable
     def backward(ctx, g):
         from . import nca_cpu
 
-        (states, lives, foff, fidx, acts), nb, wp, depthwise, weights, C = ctx.kernel_args
+        saved, nb, wp, depthwise, weights, C = ctx.kernel_args
         del ctx.kernel_args
-        gx, gwp, gw, gb = nca_cpu.backward(g.contiguous().numpy(), states, lives, foff, fidx, acts,
-                                           nb, wp, depthwise, weights)
-        grads = [torch.from_numpy(nca_cpu.unpack_perception_grad(gwp, depthwise, C))]
-        grads += [torch.from_numpy(np.ascontiguousarray(w.T)) for w in gw]
-        grads += [torch.from_numpy(b) for b in gb]
+        gx, gwp, gw, gb = nca_cpu.backward(g.contiguous().numpy(), saved, nb, wp, depthwise, weights)
+        nca_cpu.release(saved)
+        gp, gw = nca_cpu.unpack_grads(gwp, gw, depthwise, C)
+        grads = [torch.from_numpy(g) for g in (gp, *gw, *gb)]
         return (torch.from_numpy(gx) if ctx.needs_input_grad[0] else None, None, None, None, *grads)
 
 

@@ -18,15 +18,19 @@ update layers are BLAS matrix products (``np.dot``). The cells are rows of a (ce
 matrix, row ``((b Z + z) Y + y) X + x``; a row ``M`` (one past the last cell) stands for the
 zero-padded outside of the grid.
 
-Layouts: the depthwise perception ``wp[k, o]`` (27, 3C) is Conv3d weight ``[o, 0, kz, ky, kx]``
-with ``k = 9 kz + 3 ky + kx``; output ``o`` reads input channel ``o // 3``. The full
-perception ``wp[k C + c, o]`` (27 C, 3C) is ``[o, c, kz, ky, kx]``. Update layers are
-``(in, out)`` matrices, the transposes of the (out, in) parameters.
+Layouts (``pack``, ``unpack_grads``): update layers are ``(in, out)`` matrices, the transposes
+of the (out, in) parameters. The full perception ``wp[k C + c, o]`` (27 C, 3C) is Conv3d weight
+``[o, c, kz, ky, kx]`` with ``k = 9 kz + 3 ky + kx``. The depthwise perception keeps its 3C
+channels in ``q``-major order: ``wp[k, q C + c]`` (27, 3C) is Conv3d weight
+``[c m + q, 0, kz, ky, kx]``, the ``q``-th of the m = 3 outputs of input channel ``c``, so that
+each neighbour's 16 state values meet 3 contiguous runs of 16 weights; the first update
+layer's input rows are reordered to match.
 """
 
 from __future__ import annotations
 
 import functools
+import threading
 
 import numpy as np
 import scipy.linalg.cython_blas  # noqa: F401  (the BLAS that numba's np.dot calls; loaded before threadpoolctl looks)
@@ -58,25 +62,42 @@ def neighbours(grid) -> np.ndarray:
     return rows
 
 
-def pack(perception: np.ndarray, weights, biases, depthwise: bool):
+def _depthwise_order(P: int, C: int) -> np.ndarray:
+    """Conv3d output channel of each kernel perception channel: kernel channel ``q C + c`` is
+    Conv3d channel ``c m + q`` (the ``q``-th output of input channel ``c``, m = P / C)."""
+    m = P // C
+    return (np.arange(C)[None, :] * m + np.arange(m)[:, None]).ravel()
+
+
+def pack(perception: np.ndarray, weights, biases, depthwise: bool, channels: int):
     """The kernels' layouts of an NCA's parameters (numpy float32 arrays in Conv3d layout)."""
     P = perception.shape[0]
+    wl = [np.ascontiguousarray(w.T) for w in weights]
     if depthwise:
-        wp = np.ascontiguousarray(perception.reshape(P, 27).T)
+        order = _depthwise_order(P, channels)
+        wp = np.ascontiguousarray(perception.reshape(P, 27).T[:, order])
+        wl[0] = np.ascontiguousarray(wl[0][order])
     else:
-        C = perception.shape[1]
-        wp = np.ascontiguousarray(perception.reshape(P, C, 27).transpose(2, 1, 0).reshape(27 * C, P))
-    wl = List([np.ascontiguousarray(w.T) for w in weights])
-    bl = List([np.ascontiguousarray(b) for b in biases])
-    return wp, wl, bl
+        wp = np.ascontiguousarray(perception.reshape(P, channels, 27).transpose(2, 1, 0).reshape(27 * channels, P))
+    return wp, List(wl), List([np.ascontiguousarray(b) for b in biases])
 
 
-def unpack_perception_grad(gwp: np.ndarray, depthwise: bool, channels: int) -> np.ndarray:
-    """The gradient of ``pack``'s ``wp`` back in Conv3d layout."""
+def unpack_grads(gwp: np.ndarray, gw, depthwise: bool, channels: int):
+    """The gradients of ``pack``'s perception and (in, out) weights back in the parameters'
+    layouts: (Conv3d perception, [(out, in) weights])."""
     P = gwp.shape[1]
+    gw = [np.asarray(w) for w in gw]
     if depthwise:
-        return np.ascontiguousarray(gwp.T).reshape(P, 1, 3, 3, 3)
-    return np.ascontiguousarray(gwp.reshape(27, channels, P).transpose(2, 1, 0)).reshape(P, channels, 3, 3, 3)
+        order = _depthwise_order(P, channels)
+        g = np.empty_like(gwp)
+        g[:, order] = gwp
+        g0 = np.empty_like(gw[0])
+        g0[order] = gw[0]
+        gw[0] = g0
+        gp = np.ascontiguousarray(g.T).reshape(P, 1, 3, 3, 3)
+    else:
+        gp = np.ascontiguousarray(gwp.reshape(27, channels, P).transpose(2, 1, 0)).reshape(P, channels, 3, 3, 3)
+    return gp, [np.ascontiguousarray(w.T) for w in gw]
 
 
 @njit(cache=True)
@@ -93,13 +114,13 @@ def _any_alive(live, nb, out):
 
 @njit(cache=True)
 def _widen(s, m, wide):
-    """wide[i, c m + q] = s[i, c] for the real cells (row M of ``wide`` stays zero)."""
+    """wide[i, q C + c] = s[i, c] for the real cells (row M of ``wide`` stays zero)."""
     M, C = s.shape[0] - 1, s.shape[1]
+    w = wide[:M].reshape((M, m, C))
     for i in range(M):
-        for c in range(C):
-            v = s[i, c]
-            for q in range(m):
-                wide[i, c * m + q] = v
+        for q in range(m):
+            for c in range(C):
+                w[i, q, c] = s[i, c]
 
 
 @njit(cache=True)
@@ -116,14 +137,15 @@ def _im2col(s, nb, cells, X):
 
 @njit(cache=True)
 def _perceive(s, wide, nb, cells, wp, depthwise, out):
-    """out[r] = perception of cells[r] from the state ``s`` ((M + 1, C), row M zero)."""
-    M = nb.shape[0]
-    P = wp.shape[1]
+    """out[r] = perception of cells[r] from the state ``s`` ((M + 1, C), row M zero); the
+    depthwise perception reads ``wide``, the state repeated m times along each row."""
+    M, P = nb.shape[0], wp.shape[1]
     if depthwise:
         for r in range(cells.shape[0]):
             i = cells[r]
             row = out[r]
-            row[:] = 0.0
+            for o in range(P):
+                row[o] = 0.0
             for k in range(27):
                 n = nb[i, k]
                 if n == M:
@@ -143,50 +165,101 @@ def _blas() -> threadpoolctl.ThreadpoolController:
     return threadpoolctl.ThreadpoolController()
 
 
-def forward(*args):
-    """``_forward`` with BLAS on one thread (the products are too small to split: a second
-    thread doubles the CPU time and gains nothing)."""
-    with _blas().limit(limits=1, user_api="blas"):
-        return _forward(*args)
+class Saved:
+    """What the forward saves for the backward: ``states`` (T + 1, M + 1, C) (the input of each
+    step, then the final state; row M zero), ``lives`` (T, M) (each step's alive mask), the
+    firing cells of all steps ``fidx`` with step offsets ``foff`` (T + 1,), and ``acts``, per
+    update layer its input at the firing cells (the perception for layer 0, then the ReLU
+    outputs).
+
+    The arrays are views into a workspace that is reused by later forwards once the backward
+    has run (``release``): allocating and first touching some 30 MB per training step cost
+    more than a third of the forward's time in page faults.
+    """
+
+    def __init__(self, key, steps: int, cells: int, width_in: int, widths):
+        C, P = key[1], key[2]
+        self.key, self.capacity = key, steps
+        self._states = np.zeros((steps + 1, cells + 1, C), np.float32)
+        self._lives = np.zeros((steps, cells), np.bool_)
+        self._fidx = np.zeros(steps * cells, np.int32)
+        self._foff = np.zeros(steps + 1, np.int64)
+        self._acts = List([np.zeros((steps * cells, w), np.float32) for w in (P, *widths)])
+
+    def views(self, steps: int):
+        return self._states[:steps + 1], self._lives[:steps], self._fidx, self._foff[:steps + 1], self._acts
+
+    @property
+    def final(self) -> np.ndarray:
+        """The (M, C) state after the last step (a view)."""
+        return self.states[-1, :-1]
 
 
-def backward(*args):
-    """``_backward`` with BLAS on one thread."""
+_free: dict = {}
+_free_lock = threading.Lock()
+
+
+def _workspace(steps: int, cells: int, channels: int, width_in: int, widths) -> Saved:
+    key = (cells, channels, width_in, tuple(widths))
+    with _free_lock:
+        spare = _free.get(key, [])
+        for i, ws in enumerate(spare):
+            if ws.capacity >= steps:
+                return spare.pop(i)
+    return Saved(key, max(steps, 64), cells, width_in, widths)
+
+
+def release(saved: Saved) -> None:
+    """Hand a forward's workspace back for reuse, once its backward has run."""
+    with _free_lock:
+        spare = _free.setdefault(saved.key, [])
+        if len(spare) < 4:
+            spare.append(saved)
+
+
+def forward(s0, fires, nb, wp, depthwise, weights, biases, thr, alive, empty) -> Saved:
+    """Run ``fires.shape[0]`` steps from the (M, C) state ``s0``; ``fires`` (T, M) bools.
+    BLAS runs on one thread: the products are too small to split (a second thread doubles the
+    CPU time and gains nothing)."""
+    T, M = fires.shape
+    saved = _workspace(T, M, s0.shape[1], wp.shape[1], [w.shape[1] for w in weights[:-1]])
+    saved.states, saved.lives, saved.fidx, saved.foff, saved.acts = saved.views(T)
     with _blas().limit(limits=1, user_api="blas"):
-        return _backward(*args)
+        _forward(s0, fires, nb, wp, depthwise, weights, biases, thr, alive, empty,
+                 saved.states, saved.lives, saved.fidx, saved.foff, saved.acts)
+    return saved
+
+
+def backward(g, saved: Saved, nb, wp, depthwise, weights):
+    """Gradients of a loss with d loss / d (final state) ``g`` (M, C) through the steps that
+    ``forward`` saved: (d loss / d s0, d wp, [d weights (in, out)], [d biases])."""
+    with _blas().limit(limits=1, user_api="blas"):
+        return _backward(g, saved.states, saved.lives, saved.foff, saved.fidx, saved.acts, nb, wp,
+                         depthwise, weights)
 
 
 @njit(cache=True)
-def _forward(s0, fires, nb, wp, depthwise, weights, biases, thr, alive, empty):
-    """Run ``fires.shape[0]`` steps from the (M, C) state ``s0``; ``fires`` (T, M) bools.
-
-    Returns what ``_backward`` needs: ``states`` (T + 1, M + 1, C) (the input of each step and
-    the final state; row M zero), ``lives`` (T, M) (the alive mask of each step), the firing
-    cells of all steps ``fidx`` with step offsets ``foff``, and ``acts``, per update layer its
-    input at the firing cells (the perception for layer 0, then the ReLU outputs)."""
+def _forward(s0, fires, nb, wp, depthwise, weights, biases, thr, alive, empty,
+             states, lives, fidx, foff, acts):
+    """The steps, written into a ``Saved`` workspace's arrays (see there)."""
     T, M = fires.shape
     C = s0.shape[1]
     P = wp.shape[1]
-    m = P // C
     L = len(weights)
-    foff = np.zeros(T + 1, np.int64)
-    for t in range(T):
-        foff[t + 1] = foff[t] + np.sum(fires[t])
-    fidx = np.empty(foff[T], np.int32)
+    foff[0] = 0
     for t in range(T):
         r = foff[t]
         for i in range(M):
             if fires[t, i]:
                 fidx[r] = i
                 r += 1
-    acts = List()
-    acts.append(np.empty((foff[T], P), np.float32))
-    for layer in range(L - 1):
-        acts.append(np.empty((foff[T], weights[layer].shape[1]), np.float32))
-    states = np.empty((T + 1, M + 1, C), np.float32)
-    states[0, :M] = s0
-    states[:, M] = 0.0
-    lives = np.empty((T, M), np.bool_)
+        foff[t + 1] = r
+    for i in range(M):
+        for c in range(C):
+            states[0, i, c] = s0[i, c]
+    for t in range(T + 1):
+        for c in range(C):
+            states[t, M, c] = 0.0
     flag = np.zeros(M + 1, np.bool_)
     pre = np.empty(M, np.bool_)
     post = np.empty(M, np.bool_)
@@ -199,7 +272,7 @@ def _forward(s0, fires, nb, wp, depthwise, weights, biases, thr, alive, empty):
             flag[i] = s[i, alive] > thr
         _any_alive(flag, nb, pre)
         if depthwise:
-            _widen(s, m, wide)
+            _widen(s, P // C, wide)
         h = acts[0][lo:hi]
         _perceive(s, wide, nb, cells, wp, depthwise, h)
         for layer in range(L - 1):
@@ -212,9 +285,13 @@ def _forward(s0, fires, nb, wp, depthwise, weights, biases, thr, alive, empty):
                     out[r, o] = v if v > 0.0 else 0.0
             h = out
         u = np.dot(h, weights[L - 1])
-        nxt[:M] = s[:M]
+        for i in range(M):
+            for c in range(C):
+                nxt[i, c] = s[i, c]
         for r in range(cells.shape[0]):
-            nxt[cells[r]] += u[r]
+            i = cells[r]
+            for c in range(C):
+                nxt[i, c] += u[r, c]
         for i in range(M):
             flag[i] = nxt[i, alive] > thr
         _any_alive(flag, nb, post)
@@ -222,15 +299,14 @@ def _forward(s0, fires, nb, wp, depthwise, weights, biases, thr, alive, empty):
             lv = pre[i] and post[i]
             lives[t, i] = lv
             if not lv:
-                nxt[i] = 0.0
+                for c in range(C):
+                    nxt[i, c] = 0.0
                 nxt[i, empty] = 1.0
-    return states, lives, foff, fidx, acts
 
 
 @njit(cache=True)
 def _backward(g, states, lives, foff, fidx, acts, nb, wp, depthwise, weights):
-    """Gradients of a loss with d loss / d (final state) ``g`` (M, C), through the steps that
-    ``_forward`` saved: returns (d loss / d s0, d wp, [d weights (in, out)], [d biases])."""
+    """See ``backward``."""
     T, M = lives.shape
     C = g.shape[1]
     P = wp.shape[1]
@@ -250,7 +326,8 @@ def _backward(g, states, lives, foff, fidx, acts, nb, wp, depthwise, weights):
         live = lives[t]
         for i in range(M):
             if not live[i]:
-                G[i] = 0.0                      # dead cells are constant
+                for c in range(C):
+                    G[i, c] = 0.0               # dead cells are constant
         lo, hi = foff[t], foff[t + 1]
         na = 0
         for r in range(lo, hi):
@@ -266,12 +343,14 @@ def _backward(g, states, lives, foff, fidx, acts, nb, wp, depthwise, weights):
                 j += 1
         d = np.empty((na, C), np.float32)
         for j in range(na):
-            d[j] = G[cells[j]]
+            for c in range(C):
+                d[j, c] = G[cells[j], c]
         for layer in range(L - 1, -1, -1):
             a = acts[layer]
             h = np.empty((na, a.shape[1]), np.float32)
             for j in range(na):
-                h[j] = a[rows[j]]
+                for o in range(a.shape[1]):
+                    h[j, o] = a[rows[j], o]
             gw[layer] += np.dot(h.T, d)
             if layer < L - 1:
                 gb[layer] += np.sum(d, axis=0)
@@ -298,13 +377,13 @@ def _backward(g, states, lives, foff, fidx, acts, nb, wp, depthwise, weights):
                     dx = dwide[n]
                     for o in range(P):
                         gk[o] += dp[o] * x[o]
+                    for o in range(P):
                         dx[o] += w[o] * dp[o]
-            for n in range(M):
-                for c in range(C):
-                    acc = np.float32(0.0)
-                    for q in range(m):
-                        acc += dwide[n, c * m + q]
-                    G[n, c] += acc
+            dw = dwide[:M].reshape((M, m, C))
+            for n in range(M):                  # each state channel's m perception channels
+                for q in range(m):
+                    for c in range(C):
+                        G[n, c] += dw[n, q, c]
         else:
             X = np.empty((na, wp.shape[0]), np.float32)
             _im2col(s, nb, cells, X)

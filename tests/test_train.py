@@ -184,7 +184,7 @@ def test_overflow_penalty_is_zero_inside_the_bound_and_pulls_values_back(body):
     x[1, 0, 0, 0, 2] = -6.0
     x.requires_grad_(True)
     p = train.overflow_penalty(x, 5.0)
-    assert float(p) == pytest.approx((3.0 + 1.0) / (2 * 27))
+    assert float(p.detach()) == pytest.approx((3.0 + 1.0) / (2 * 27))
     (g,) = torch.autograd.grad(p, x)
     assert g[0, 1, 1, 1, 7] > 0 and g[1, 0, 0, 0, 2] < 0  # descent moves both towards the bound
     assert int((g != 0).sum()) == 2
