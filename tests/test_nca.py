@@ -90,6 +90,28 @@ def test_compiled_and_tensor_op_training_agree_over_a_long_unroll(config):
         torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-4 * float(a.abs().max()))
 
 
+def test_chained_and_long_compiled_unrolls_share_no_workspace():
+    """Two unrolls in one graph (the first's saved steps are still needed when the second
+    runs) give the gradients of one unroll over both, and an unroll longer than a workspace's
+    capacity (64 steps) gets its own; both checked against the tensor-op path."""
+    model = NCA(seed=6)
+    x = random_state((3, 4, 5), model.config, seed=5)
+    fire = torch.rand(70, 2, 3, 4, 5, generator=torch.Generator().manual_seed(5)) < 0.5
+
+    def grads(run):
+        model.zero_grad()
+        run().square().sum().backward()
+        return [p.grad.clone() for p in model.parameters()]
+
+    one = grads(lambda: model(x, 6, fire_masks=fire[:6], compiled_cpu=False))
+    chained = grads(lambda: model(model(x, 3, fire_masks=fire[:3]), 3, fire_masks=fire[3:6]))
+    for a, b in zip(one, chained):
+        torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-5)
+    for a, b in zip(grads(lambda: model(x, 70, fire_masks=fire, compiled_cpu=False)),
+                    grads(lambda: model(x, 70, fire_masks=fire))):
+        torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-4 * float(a.abs().max()))
+
+
 def test_training_runs_the_compiled_loops_on_cpu_unless_switched_off(monkeypatch):
     from softregen import nca, nca_cpu
 
