@@ -38,7 +38,8 @@ Each at the released architecture (depthwise perception, 32-32) and the paper-te
 perception, 64-64), with 1 and 2 torch threads; --parallel K also runs K trainings at once
 (separate processes, 1 thread each) and reports their summed rate.
 
-    .venv/bin/python bench/nca_train.py [--iters 20] [--parallel 2] [--compile]
+    .venv/bin/python bench/nca_train.py [--iters 20] [--parallel 2] [--compile] [--repeats 3]
+        [--variants train,compiled,tensor] [--threads 1]
 
 The machine is shared: the script prints ``uptime`` before and after; timings under load are
 pessimistic.
@@ -251,7 +252,10 @@ def main():
     ap.add_argument("--parallel", type=int, default=2, help="also run this many trainings at once (0: skip)")
     ap.add_argument("--compile", action="store_true", help="also time torch.compile (minutes to compile)")
     ap.add_argument("--skip-conv3d", action="store_true", help="skip the conv3d and gather variants")
-    ap.add_argument("--quick", action="store_true", help="released architecture, 1 thread only")
+    ap.add_argument("--quick", action="store_true", help="train and compiled, released architecture, 1 thread only")
+    ap.add_argument("--variants", help="comma-separated variants to time (default: all but compile)")
+    ap.add_argument("--threads", help="comma-separated torch thread counts (default 1,2)")
+    ap.add_argument("--repeats", type=int, default=1, help="time each case this many times; report the median and range")
     args = ap.parse_args()
     print(f"# cpus {os.cpu_count()}, torch {torch.__version__}")
     print(f"# load before: {uptime()}")
@@ -262,17 +266,26 @@ def main():
           f"{'20k steps (min)':>16s} {'alive':>6s}")
     variants = (["train", "train-tensor", "compiled", "tensor", "autograd"]
                 + ([] if args.skip_conv3d else ["gather", "conv3d"]) + (["compile"] if args.compile else []))
+    thread_counts = (1, 2)
     if args.quick:
         archs = dict(list(archs.items())[:1])
-        variants = ["train", "compiled"]
+        variants, thread_counts = ["train", "compiled"], (1,)
+    if args.variants:
+        variants = args.variants.split(",")
+    if args.threads:
+        thread_counts = tuple(int(t) for t in args.threads.split(","))
     for variant in variants:
         for name, cfg in archs.items():
             if variant.startswith("train") and cfg != NCAConfig.released():
                 continue
-            for threads in ((1,) if args.quick else (1, 2)):
-                rate, cpu_rate, alive = time_training(variant, cfg, threads, args.iters)
+            for threads in thread_counts:
+                runs = [time_training(variant, cfg, threads, args.iters) for _ in range(args.repeats)]
+                rates = sorted(r[0] for r in runs)
+                rate = float(np.median(rates))
+                cpu_rate, alive = float(np.median([r[1] for r in runs])), runs[-1][2]
+                spread = f"  (runs {rates[0]:.2f}-{rates[-1]:.2f})" if args.repeats > 1 else ""
                 print(f"{variant:12s} {name:28s} {threads:7d} {rate:7.2f} {cpu_rate:8.2f} {20000 / rate / 60:16.1f} "
-                      f"{alive:6.2f}", flush=True)
+                      f"{alive:6.2f}{spread}", flush=True)
     if args.parallel > 1:
         cfg = NCAConfig.released()
         ctx = mp.get_context("spawn")
