@@ -23,6 +23,11 @@ settings, 1.8 to 18.0 (median about 11) over 15 time-step fractions from 0.3 to 
 to 14.7 when gravity changes by 4e-6 to 4e-5 of itself. So the body is chaotic in both
 simulators; its 38.4 in ours is a tail value that evolution found, not a time-step instability
 of our integrator, and not something Voxelyze also gives.
+
+The remedy is an ensemble fitness (``softregen evolve --fitness-ensemble K``, see
+``softregen.backends.SimulatorFitness``): the median of K runs at dt_frac 0.9, 0.895, ...
+gives the hopper 6.1 voxel lengths with K = 3 (6.7 with K = 5), and the 3D small-scale best
+24.1 (its single run: 25.7).
 """
 
 from __future__ import annotations

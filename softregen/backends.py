@@ -61,29 +61,58 @@ def _as_bodies(morphologies) -> np.ndarray:
     return bodies.astype(np.uint8, copy=False)
 
 
+ENSEMBLE_DT_STEP = 0.005  # time-step fraction between successive members of a fitness ensemble
+MAX_ENSEMBLE = 20
+REDUCTIONS = {"median": np.median, "min": np.min, "mean": np.mean}
+
+
 class SimulatorFitness:
     """The paper's fitness, from ``softregen.sim`` at the paper's 2D or 3D settings.
 
     Empty bodies are not simulated (fitness 0). ``sim_overrides`` change SimConfig fields,
     e.g. ``{"sim_time": 0.2}`` for a short toy run.
+
+    ``ensemble`` > 1 simulates each body that many times, member ``k`` with the time-step
+    fraction lowered by ``k * ENSEMBLE_DT_STEP`` (0.9, 0.895, 0.89, ...: the same physics,
+    integrated a little differently), and scores it by ``reduce`` (median, min or mean) of the
+    runs. A walking body travels the same distance in every run; a hopping, tumbling one is
+    chaotic (contact timing amplifies the smallest differences), and a single run lets
+    evolution select the luckiest trajectory rather than the best body: see
+    bench/fitness_chaos.py. (Changing gravity by parts per million instead decorrelates the
+    runs too little: the hopper there keeps 26.9 of its 38.4 as the median of five.) A body
+    counts as diverged if any run diverged.
     """
 
     name = "simulator"
 
-    def __init__(self, dim: int, sim_overrides: dict | None = None):
+    def __init__(self, dim: int, sim_overrides: dict | None = None, *, ensemble: int = 1,
+                 reduce: str = "median"):
         if dim not in (2, 3):
             raise ValueError(f"dim must be 2 or 3, got {dim!r}")
+        if int(ensemble) != ensemble or not 1 <= ensemble <= MAX_ENSEMBLE:
+            raise ValueError(f"fitness ensemble must be an int from 1 to {MAX_ENSEMBLE}, got {ensemble!r}")
+        if reduce not in REDUCTIONS:
+            raise ValueError(f"fitness reduce must be one of {', '.join(REDUCTIONS)}, got {reduce!r}")
         self.dim = dim
         self.sim_overrides = dict(sim_overrides or {})
+        self.ensemble, self.reduce = int(ensemble), reduce
 
     def describe(self) -> dict:
-        return {"name": self.name, "dim": self.dim, "sim_overrides": self.sim_overrides}
+        d = {"name": self.name, "dim": self.dim, "sim_overrides": self.sim_overrides}
+        if self.ensemble > 1:
+            d.update(ensemble=self.ensemble, reduce=self.reduce,
+                     dt_frac=[self.sim_config(k).dt_frac for k in range(self.ensemble)])
+        return d
 
-    def sim_config(self):
+    def sim_config(self, member: int = 0):
+        """The SimConfig of ensemble member ``member`` (0: the paper's settings)."""
         from .sim import SimConfig
 
         base = SimConfig.paper_3d if self.dim == 3 else SimConfig.paper_2d
-        return base(**self.sim_overrides)
+        config = base(**self.sim_overrides)
+        if member == 0:
+            return config
+        return base(**{**self.sim_overrides, "dt_frac": round(config.dt_frac - member * ENSEMBLE_DT_STEP, 6)})
 
     def __call__(self, morphologies) -> Evaluation:
         bodies = _as_bodies(morphologies)
@@ -93,10 +122,11 @@ class SimulatorFitness:
             return out
         from .sim import simulate
 
-        res = simulate([bodies[i] for i in alive], self.sim_config())
-        out.fitness[alive] = np.asarray(res.fitness, dtype=np.float64)
-        out.distance[alive] = np.asarray(res.distance, dtype=np.float64)
-        out.diverged[alive] = np.asarray(res.diverged, dtype=bool)
+        runs = [simulate([bodies[i] for i in alive], self.sim_config(k)) for k in range(self.ensemble)]
+        reduce = REDUCTIONS[self.reduce]
+        out.fitness[alive] = reduce(np.array([r.fitness for r in runs], dtype=np.float64), axis=0)
+        out.distance[alive] = reduce(np.array([r.distance for r in runs], dtype=np.float64), axis=0)
+        out.diverged[alive] = np.any(np.array([r.diverged for r in runs], dtype=bool), axis=0)
         return out
 
 

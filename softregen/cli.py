@@ -84,6 +84,12 @@ def _add_evolve(sub):
                    help="fitness of a body with no voxels (paper: 0; the authors' 3D code: -20)")
     p.add_argument("--full-settle", action="store_true",
                    help="simulate the whole settle time even once a body rests (as Voxelyze did)")
+    p.add_argument("--fitness-ensemble", type=int, default=1, metavar="K",
+                   help="simulate each body K times, at time-step fractions 0.9, 0.895, 0.89, ..., and "
+                        "score it by --fitness-reduce of the runs, so that chaotic hoppers cannot win on "
+                        "one lucky run (default 1: the paper's single run)")
+    p.add_argument("--fitness-reduce", choices=("median", "min", "mean"), default="median",
+                   help="how an ensemble's runs make the fitness (default median)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_evolve)
 
@@ -99,7 +105,8 @@ def _cmd_evolve(args):
         config = evolve.EvolutionConfig.paper(
             args.dim, args.network, population=args.population, generations=args.generations,
             fitness=args.fitness, sim_time=args.sim_time, settle_time=args.settle_time,
-            settle_early=not args.full_settle, empty_fitness=args.empty_fitness)
+            settle_early=not args.full_settle, empty_fitness=args.empty_fitness,
+            fitness_ensemble=args.fitness_ensemble, fitness_reduce=args.fitness_reduce)
     except ValueError as e:
         raise UserError(str(e)) from None
     try:

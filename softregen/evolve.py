@@ -74,6 +74,8 @@ class EvolutionConfig:
     settle_early: bool = True  # simulator only: end settling once the body rests (sim shortcut)
     empty_fitness: float = 0.0  # fitness of a body with no voxels (paper: 0; authors' 3D code: -20)
     reevaluate_elites: bool = False  # re-simulate elites (the simulator is deterministic)
+    fitness_ensemble: int = 1  # simulator only: runs per body at dt_frac 0.9, 0.895, ... (1: the paper's single run)
+    fitness_reduce: str = "median"  # simulator only: how an ensemble's runs make the fitness (median, min, mean)
 
     def __post_init__(self):
         growth.GrowthConfig.paper(self.dim, self.network)  # validates dim and network
@@ -82,6 +84,10 @@ class EvolutionConfig:
             raise ValueError(f"generations must be >= 0, got {self.generations}")
         if self.fitness not in ("simulator", "stand-in"):
             raise ValueError(f"fitness must be 'simulator' or 'stand-in', got {self.fitness!r}")
+        if self.fitness_ensemble != 1 or self.fitness_reduce != "median":
+            if self.fitness != "simulator":
+                raise ValueError("fitness_ensemble and fitness_reduce apply to the simulator fitness only")
+            make_fitness("simulator", self.dim, ensemble=self.fitness_ensemble, reduce=self.fitness_reduce)
 
     @staticmethod
     def _selection(dim: int, population: int) -> tuple[int, int]:
@@ -144,7 +150,8 @@ class EvolutionConfig:
         overrides = {k: v for k, v in (("sim_time", self.sim_time), ("settle_time", self.settle_time))
                      if v is not None}
         overrides["settle_early"] = self.settle_early
-        return make_fitness("simulator", self.dim, sim_overrides=overrides)
+        return make_fitness("simulator", self.dim, sim_overrides=overrides, ensemble=self.fitness_ensemble,
+                            reduce=self.fitness_reduce)
 
 
 class RunFolderError(ValueError):

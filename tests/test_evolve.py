@@ -210,6 +210,9 @@ def test_cli_evolve_then_grow(tmp_path, capsys):
     (["grow", "{raw}", "--dim", "3", "--network", "ff", "--out", "x.vxa"], "weights"),
     (["evolve", "--dim", "2", "--seed", "-1", "--out", "x"], "--seed"),
     (["evolve", "--dim", "2", "--seed", "0", "--address", "a:1", "--out", "x"], "--backend ray"),
+    (["evolve", "--dim", "3", "--seed", "0", "--fitness-ensemble", "0", "--out", "x"], "fitness ensemble"),
+    (["evolve", "--dim", "3", "--seed", "0", "--fitness", "stand-in", "--fitness-ensemble", "3", "--out", "x"],
+     "simulator fitness only"),
 ])
 def test_cli_errors_are_one_line(argv, message, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
@@ -280,3 +283,41 @@ def test_a_toy_run_with_the_simulator_and_its_best_robots_trajectory(tmp_path):
         with np.load(tmp_path / "traj.npz") as z:
             assert z["pos"].shape == (info["frames"], int((body > 0).sum()), 3)
             np.testing.assert_array_equal(z["material"], body[body > 0])
+
+
+def test_fitness_ensemble_reduces_runs_at_slightly_smaller_time_steps():
+    _sim_or_skip()
+    from softregen.sim import simulate
+
+    rng = np.random.default_rng(3)
+    bodies = rng.integers(0, 5, size=(3, 3, 4, 4)).astype(np.uint8)
+    bodies[1] = 0  # an empty body is not simulated and scores 0
+    overrides = {"sim_time": 0.06, "settle_time": 0.02, "settle_early": False}
+    single = backends.SimulatorFitness(3, overrides)
+    for reduce, fn in (("median", np.median), ("min", np.min)):
+        fit = backends.SimulatorFitness(3, overrides, ensemble=3, reduce=reduce)
+        assert [fit.sim_config(k).dt_frac for k in range(3)] == [0.9, 0.895, 0.89]
+        assert fit.sim_config(2).sim_time == 0.06  # the overrides hold for every member
+        runs = [simulate([bodies[0], bodies[2]], fit.sim_config(k)) for k in range(3)]
+        ev = fit(bodies)
+        np.testing.assert_allclose(ev.distance[[0, 2]], fn([r.distance for r in runs], axis=0), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(ev.fitness[[0, 2]], fn([r.fitness for r in runs], axis=0), rtol=0, atol=1e-12)
+        assert ev.fitness[1] == 0 and ev.distance[1] == 0
+        assert fit.describe()["ensemble"] == 3 and fit.describe()["reduce"] == reduce
+    np.testing.assert_array_equal(single(bodies).distance[[0, 2]],
+                                  simulate([bodies[0], bodies[2]], single.sim_config()).distance)
+
+
+def test_fitness_ensemble_settings_are_checked():
+    with pytest.raises(ValueError, match="ensemble"):
+        EvolutionConfig.paper(3, fitness_ensemble=0)
+    with pytest.raises(ValueError, match="reduce"):
+        EvolutionConfig.paper(3, fitness_ensemble=3, fitness_reduce="max")
+    with pytest.raises(ValueError, match="simulator fitness only"):
+        EvolutionConfig.paper(3, fitness="stand-in", fitness_ensemble=3)
+    cfg = EvolutionConfig.paper(3, fitness_ensemble=5, fitness_reduce="min")
+    assert EvolutionConfig.from_dict(cfg.to_dict()) == cfg
+    assert cfg.make_fitness().ensemble == 5
+    # a run folder written before these fields existed still reads as the same config
+    old = {k: v for k, v in EvolutionConfig.paper(3).to_dict().items() if not k.startswith("fitness_")}
+    assert EvolutionConfig.from_dict(old) == EvolutionConfig.paper(3)
