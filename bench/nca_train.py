@@ -58,6 +58,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from softregen import nca_cpu
 from softregen.nca import NCA, NCAConfig
 from softregen.train import per_sample_loss
 
@@ -99,17 +100,7 @@ def gather_forward(model, x, steps, gen):
 
 def neighbour_index(shape) -> torch.Tensor:
     """(N, 27) flat indices of each cell's 3x3x3 neighbours; outside the grid -> N."""
-    Z, Y, X = shape
-    z, y, x = np.meshgrid(np.arange(Z), np.arange(Y), np.arange(X), indexing="ij")
-    z, y, x = z.ravel(), y.ravel(), x.ravel()
-    cols = []
-    for dz in (-1, 0, 1):
-        for dy in (-1, 0, 1):
-            for dx in (-1, 0, 1):
-                zz, yy, xx = z + dz, y + dy, x + dx
-                inside = (zz >= 0) & (zz < Z) & (yy >= 0) & (yy < Y) & (xx >= 0) & (xx < X)
-                cols.append(np.where(inside, (zz * Y + yy) * X + xx, Z * Y * X))
-    return torch.from_numpy(np.stack(cols, 1).astype(np.int64))
+    return torch.from_numpy(nca_cpu.neighbours((1, *shape)).astype(np.int64))
 
 
 def conv_forward(model, x, steps, gen):
