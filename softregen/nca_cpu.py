@@ -19,12 +19,10 @@ matrix, row ``((b Z + z) Y + y) X + x``; a row ``M`` (one past the last cell) st
 zero-padded outside of the grid.
 
 Layouts (``pack``, ``unpack_grads``): update layers are ``(in, out)`` matrices, the transposes
-of the (out, in) parameters. The full perception ``wp[k C + c, o]`` (27 C, 3C) is Conv3d weight
-``[o, c, kz, ky, kx]`` with ``k = 9 kz + 3 ky + kx``. The depthwise perception keeps its 3C
-channels in ``q``-major order: ``wp[k, q C + c]`` (27, 3C) is Conv3d weight
-``[c m + q, 0, kz, ky, kx]``, the ``q``-th of the m = 3 outputs of input channel ``c``, so that
-each neighbour's 16 state values meet 3 contiguous runs of 16 weights; the first update
-layer's input rows are reordered to match.
+of the (out, in) parameters. The depthwise perception ``wp[k, o]`` (27, 3C) is Conv3d weight
+``[o, 0, kz, ky, kx]`` with ``k = 9 kz + 3 ky + kx``; its output ``o`` reads input channel
+``o // 3``, so the loops read a "wide" copy of the state with each channel repeated 3 times.
+The full perception ``wp[k C + c, o]`` (27 C, 3C) is ``[o, c, kz, ky, kx]``.
 """
 
 from __future__ import annotations
@@ -62,42 +60,25 @@ def neighbours(grid) -> np.ndarray:
     return rows
 
 
-def _depthwise_order(P: int, C: int) -> np.ndarray:
-    """Conv3d output channel of each kernel perception channel: kernel channel ``q C + c`` is
-    Conv3d channel ``c m + q`` (the ``q``-th output of input channel ``c``, m = P / C)."""
-    m = P // C
-    return (np.arange(C)[None, :] * m + np.arange(m)[:, None]).ravel()
-
-
 def pack(perception: np.ndarray, weights, biases, depthwise: bool, channels: int):
     """The kernels' layouts of an NCA's parameters (numpy float32 arrays in Conv3d layout)."""
     P = perception.shape[0]
-    wl = [np.ascontiguousarray(w.T) for w in weights]
     if depthwise:
-        order = _depthwise_order(P, channels)
-        wp = np.ascontiguousarray(perception.reshape(P, 27).T[:, order])
-        wl[0] = np.ascontiguousarray(wl[0][order])
+        wp = np.ascontiguousarray(perception.reshape(P, 27).T)
     else:
         wp = np.ascontiguousarray(perception.reshape(P, channels, 27).transpose(2, 1, 0).reshape(27 * channels, P))
-    return wp, List(wl), List([np.ascontiguousarray(b) for b in biases])
+    return wp, List([np.ascontiguousarray(w.T) for w in weights]), List([np.ascontiguousarray(b) for b in biases])
 
 
 def unpack_grads(gwp: np.ndarray, gw, depthwise: bool, channels: int):
     """The gradients of ``pack``'s perception and (in, out) weights back in the parameters'
     layouts: (Conv3d perception, [(out, in) weights])."""
     P = gwp.shape[1]
-    gw = [np.asarray(w) for w in gw]
     if depthwise:
-        order = _depthwise_order(P, channels)
-        g = np.empty_like(gwp)
-        g[:, order] = gwp
-        g0 = np.empty_like(gw[0])
-        g0[order] = gw[0]
-        gw[0] = g0
-        gp = np.ascontiguousarray(g.T).reshape(P, 1, 3, 3, 3)
+        gp = np.ascontiguousarray(gwp.T).reshape(P, 1, 3, 3, 3)
     else:
         gp = np.ascontiguousarray(gwp.reshape(27, channels, P).transpose(2, 1, 0)).reshape(P, channels, 3, 3, 3)
-    return gp, [np.ascontiguousarray(w.T) for w in gw]
+    return gp, [np.ascontiguousarray(np.asarray(w).T) for w in gw]
 
 
 @njit(cache=True)
@@ -114,13 +95,13 @@ def _any_alive(live, nb, out):
 
 @njit(cache=True)
 def _widen(s, m, wide):
-    """wide[i, q C + c] = s[i, c] for the real cells (row M of ``wide`` stays zero)."""
+    """wide[i, c m + q] = s[i, c] for the real cells (row M of ``wide`` stays zero)."""
     M, C = s.shape[0] - 1, s.shape[1]
-    w = wide[:M].reshape((M, m, C))
+    w = wide[:M].reshape((M, C, m))
     for i in range(M):
-        for q in range(m):
-            for c in range(C):
-                w[i, q, c] = s[i, c]
+        for c in range(C):
+            for q in range(m):
+                w[i, c, q] = s[i, c]
 
 
 @njit(cache=True)
@@ -379,11 +360,13 @@ def _backward(g, states, lives, foff, fidx, acts, nb, wp, depthwise, weights):
                         gk[o] += dp[o] * x[o]
                     for o in range(P):
                         dx[o] += w[o] * dp[o]
-            dw = dwide[:M].reshape((M, m, C))
+            dw = dwide[:M].reshape((M, C, m))
             for n in range(M):                  # each state channel's m perception channels
-                for q in range(m):
-                    for c in range(C):
-                        G[n, c] += dw[n, q, c]
+                for c in range(C):
+                    acc = np.float32(0.0)
+                    for q in range(m):
+                        acc += dw[n, c, q]
+                    G[n, c] += acc
         else:
             X = np.empty((na, wp.shape[0]), np.float32)
             _im2col(s, nb, cells, X)
