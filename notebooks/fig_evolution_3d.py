@@ -12,7 +12,8 @@
 # Growth NCAs evolved to grow 7x7x7 robots (on a 9x9x9 grid) that travel far, with the
 # paper's voxel cost: fitness = distance - 0.0583 per voxel (section 3.2). Panels: (a) the
 # development of an evolved robot; (b) fitness over generations, mean over runs with a
-# bootstrapped 95 % CI, feed-forward vs recurrent; (c) the best grown robots and how they move.
+# bootstrapped 95 % CI, feed-forward vs recurrent; (c) the best grown robots and how they move;
+# then a check of how much of each best robot's distance was luck (fitness is chaotic in 3D).
 #
 # At `SCALE=cached` the runs are read from `data/evolution/` (made by `softregen evolve`; see
 # `data/MANIFEST.md` for their scale). Panel (b) compares small-scale ff and LSTM runs (the
@@ -117,3 +118,28 @@ for i, r in enumerate(shown):
                                 size=8, title=f"distance {dist:.2f} voxel lengths, {len(mat)} voxels")
 fig.tight_layout()
 paper.save_figure(fig, "fig4c_robots_3d")
+
+# %% [markdown]
+# ## How lucky is each best robot?
+# Fitness in 3D can be chaotic: a body that hops and tumbles travels very different distances
+# under the tiniest change of the simulation (the authors' Voxelyze behaves the same way; see
+# `bench/fitness_chaos.py`), and evolution keeps the luckiest run. Each shown robot is
+# re-simulated at five time-step fractions (0.9, 0.895, ..., 0.88: the same physics) and scored
+# by the median, as `softregen evolve --fitness-ensemble 5` would score it. A walker keeps its
+# distance; a robot whose evolved distance sits far above the median won on a lucky trajectory.
+
+# %%
+from softregen.sim import simulate
+
+rows = []
+for r in shown:
+    body = r.best["morphology"][int(r.best["best_generation"])]
+    if not body.any():
+        continue
+    ensemble = r.config.replace(fitness_ensemble=5).make_fitness()
+    dist = np.array([float(simulate([body], ensemble.sim_config(k)).distance[0]) for k in range(ensemble.ensemble)])
+    rows.append({"run": r.path.name, "voxels": int((body > 0).sum()), "evolved distance": dist[0],
+                 "median of 5": float(np.median(dist)), "min": dist.min(), "max": dist.max()})
+robustness = pd.DataFrame(rows).round(2)
+paper.save_table(robustness, "fig4_robustness_3d")
+robustness
