@@ -254,6 +254,22 @@ def _cpu_float32(*tensors) -> bool:
     return all(t.device.type == "cpu" and t.dtype == torch.float32 for t in tensors)
 
 
+@functools.cache
+def _compiled_cpu_available() -> bool:
+    """Whether softregen.nca_cpu (numba) imports; warns once, and training falls back to the
+    tensor-op path, when it does not."""
+    try:
+        from . import nca_cpu  # noqa: F401
+    except ImportError as e:
+        import warnings
+
+        warnings.warn(f"softregen.nca_cpu is not importable ({e}); NCA training runs on the slower "
+                      "tensor-op path. Install the pinned numba and threadpoolctl (pip install -e .) "
+                      "for the compiled CPU loops.", RuntimeWarning, stacklevel=3)
+        return False
+    return True
+
+
 class _UnrolledCPU(torch.autograd.Function):
     """The same steps as ``_Unrolled``, run by the compiled loops of ``softregen.nca_cpu``
     (float32 tensors on the CPU): one call forward, one backward."""
@@ -343,7 +359,8 @@ class NCA(torch.nn.Module):
         params = [self.perception, *self.weights, *self.biases]
         s = x.contiguous().view(M, C)
         if torch.is_grad_enabled() and (x.requires_grad or any(p.requires_grad for p in params)):
-            compiled = (compiled_cpu if compiled_cpu is not None else COMPILED_CPU) and _cpu_float32(s, *params)
+            compiled = ((compiled_cpu if compiled_cpu is not None else COMPILED_CPU) and _cpu_float32(s, *params)
+                        and _compiled_cpu_available())
             s = (_UnrolledCPU if compiled else _Unrolled).apply(s, fires, cfg, grid, *params)
         else:
             net = _Net(self.perception, self.weights, self.biases, cfg.perception == "depthwise", grid)

@@ -131,6 +131,26 @@ def test_training_runs_the_compiled_loops_on_cpu_unless_switched_off(monkeypatch
     assert calls == [1]
 
 
+def test_training_falls_back_to_tensor_ops_with_a_warning_when_numba_is_missing(monkeypatch):
+    import sys
+
+    from softregen import nca
+
+    import softregen
+
+    monkeypatch.setitem(sys.modules, "softregen.nca_cpu", None)   # import fails
+    monkeypatch.delattr(softregen, "nca_cpu", raising=False)
+    nca._compiled_cpu_available.cache_clear()
+    try:
+        model = NCA(seed=0)
+        x = seed_state((3, 3, 3), model.config, batch=1)
+        with pytest.warns(RuntimeWarning, match="numba"):
+            model(x, 2).sum().backward()
+        assert all(p.grad is not None for p in model.parameters())
+    finally:
+        nca._compiled_cpu_available.cache_clear()
+
+
 @pytest.mark.parametrize("compiled", [False, True], ids=["tensor_ops", "compiled_cpu"])
 def test_no_firing_cell_changes_only_the_dead_and_has_gradients(compiled):
     model = NCA(seed=2)
