@@ -28,7 +28,9 @@ EVO := data/evolution
 # an hour on the 2-core machine), for Figs. 3a and 3c.
 EVO_2D := $(EVO)/2d_ff_p300_g500_s0 $(EVO)/demo_2d_ff_p50_g30_s0 \
   $(foreach s,0 1 2 3 4 5,$(foreach n,ff lstm,$(EVO)/2d_$(n)_p30_g20_s$(s)))
-EVO_3D := $(foreach s,0 1 2 3,$(foreach n,ff lstm,$(EVO)/3d_$(n)_p12_g8_s$(s)))
+# 3d_ff_p100_g300_s0 is one run at the paper's scale (population 100, 300 generations: about
+# 1.8 h on the 2-core machine), for Fig. 4a and first in 4c.
+EVO_3D := $(EVO)/3d_ff_p100_g300_s0 $(foreach s,0 1 2 3,$(foreach n,ff lstm,$(EVO)/3d_$(n)_p12_g8_s$(s)))
 
 .PHONY: evolution-2d evolution-3d
 evolution-2d: $(addsuffix /best_trajectory.npz,$(EVO_2D))
