@@ -11,7 +11,11 @@ from __future__ import annotations
 
 import json
 import os
+from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
+
+import numpy as np
 
 SCALES = ("cached", "tiny")
 
@@ -92,21 +96,17 @@ def plot_fitness_by_network(ax, runs, labels: dict, colours: dict):
     """Best fitness so far over generations, mean over the runs of each network with a
     bootstrapped 95 % CI (Figs. 3b and 4b); returns the final values as a table.
 
-    ``runs``: ``evolve.RunResult`` objects; ``labels`` and ``colours``: by network name.
+    ``runs``: ``EvolutionRun`` (or ``evolve.RunResult``) objects; ``labels`` and ``colours``: by
+    network name.
     """
     import pandas as pd
 
-    from .evolve import fitness_curve
-
     rows = []
-    for net, label in labels.items():
-        tables = [r.generations for r in runs if r.config.network == net]
-        if not tables:
-            continue
-        c = fitness_curve(tables)
-        ax.plot(c["generation"], c["mean"], color=colours[net], label=f"{label} ({len(tables)} runs)")
+    for net, c in fitness_by_network(runs, labels).items():
+        label, n = labels[net], int(c["runs"].iloc[0])
+        ax.plot(c["generation"], c["mean"], color=colours[net], label=f"{label} ({n} runs)")
         ax.fill_between(c["generation"], c["low"], c["high"], color=colours[net], alpha=0.25, lw=0)
-        rows.append({"network": label, "runs": len(tables), "generations": len(c),
+        rows.append({"network": label, "runs": n, "generations": len(c),
                      "final mean best": c["mean"].iloc[-1], "CI low": c["low"].iloc[-1],
                      "CI high": c["high"].iloc[-1]})
     ax.set_xlabel("generation")
@@ -140,14 +140,14 @@ def toy_evolution_runs(name: str, dim: int, networks, seeds=(0, 1), **toy) -> li
 
 
 def regen_runs(scale_name: str) -> dict:
-    """The differentiable-regeneration runs the notebooks of Figs. 6-8 and Tables 2-3 read, by
-    name: ``data/regen/<body>`` at SCALE=cached, one toy run trained in a scratch folder at
-    SCALE=tiny (shared by those notebooks)."""
+    """The differentiable-regeneration run folders the notebooks of Figs. 6-9 and Tables 2-3 read,
+    by name: ``data/regen/<body>`` for the bodies of ``regen_targets("regen")`` at SCALE=cached,
+    one toy run trained in a scratch folder at SCALE=tiny (shared by those notebooks)."""
     from . import train
 
     if scale_name == "tiny":
         return {"tiny": train.tiny_run(scratch_dir("regen_tiny"), steps=10)}
-    return {name: data_dir() / "regen" / name for name in train.REGEN_TARGETS}
+    return {t.name: data_dir() / "regen" / t.name for t in regen_targets("regen")}
 
 
 def read_regen(runs: dict, filename: str) -> dict:
@@ -167,3 +167,386 @@ def read_regen(runs: dict, filename: str) -> dict:
 
             out[name] = load_model(require(path, rebuild))
     return out
+
+
+# --- the regeneration targets: the paper's Biped, Tripod and Multiped, and ours ----------------
+
+PAPER_TARGETS = ("Biped", "Tripod", "Multiped")
+# Until the project's own evolved targets are cached, three Voxelyze reference bodies stand in
+# for the paper's, matched by position only (no likeness of shape is claimed): walker-047 for
+# the Biped, legged-025 for the Tripod, legged-038 for the Multiped.
+REFERENCE_TARGETS = ("walker-047", "legged-025", "legged-038")
+# Written next to the evolved target bodies, it names which stands for which of the paper's:
+#   {"targets": [{"name": "biped", "paper": "Biped", "morphology": "biped.vxa",
+#                 "run": "3d_ff_p100_g300_s1", "generation": 212, "robust_distance": 24.3}, ...]}
+# "name" is the run folder under data/regen/ and data/regen_evolved/; other keys are shown as is.
+TARGETS_FILE = "morphologies/targets.json"
+RUN_KINDS = ("regen", "regen_evolved")
+
+
+@dataclass(frozen=True)
+class Target:
+    """One regeneration target: our body ``name`` and the paper's target it stands for."""
+
+    name: str
+    paper: str | None  # "Biped", "Tripod", "Multiped"; None for an extra row (a reference body)
+    info: dict = field(default_factory=dict, compare=False)  # targets.json's entry
+
+
+def evolved_targets() -> tuple[Target, ...]:
+    """The targets listed in ``data/morphologies/targets.json`` (none while it does not exist)."""
+    path = data_dir() / TARGETS_FILE
+    if not path.exists():
+        return ()
+    entries = read_json(path, "the target-selection notebook or data.mk recipe that writes it")
+    entries = entries.get("targets") if isinstance(entries, dict) else None
+    if not isinstance(entries, list) or not entries:
+        raise CacheError(f"{path}: expected {{\"targets\": [{{\"name\": ..., \"paper\": ...}}, ...]}}")
+    out = []
+    for e in entries:
+        if not isinstance(e, dict) or not e.get("name") or e.get("paper") not in PAPER_TARGETS:
+            raise CacheError(f"{path}: every target needs a \"name\" and a \"paper\" in {PAPER_TARGETS}, got {e!r}")
+        out.append(Target(str(e["name"]), e["paper"], dict(e)))
+    papers = [t.paper for t in out]
+    if len(set(papers)) != len(papers) or len({t.name for t in out}) != len(out):
+        raise CacheError(f"{path}: each paper target and each name may appear only once")
+    return tuple(sorted(out, key=lambda t: PAPER_TARGETS.index(t.paper)))
+
+
+def regen_targets(kind: str = "regen") -> tuple[Target, ...]:
+    """The bodies whose ``data/<kind>/`` runs the regeneration figures and tables show, in the
+    paper's order (Biped, Tripod, Multiped), each with the paper target it stands for.
+
+    The evolved targets of ``data/morphologies/targets.json`` whose ``kind`` run is cached come
+    first, and the reference bodies follow as extra rows (paper None). While none of them is
+    cached (or the file does not exist) the reference bodies stand in for the paper's targets.
+    """
+    if kind not in RUN_KINDS:
+        raise ValueError(f"kind must be one of {RUN_KINDS}, got {kind!r}")
+    root = data_dir() / kind
+    evolved = [t for t in evolved_targets() if (root / t.name).is_dir()]
+    if not evolved:
+        return tuple(Target(n, p) for n, p in zip(REFERENCE_TARGETS, PAPER_TARGETS))
+    names = {t.name for t in evolved}
+    extras = [Target(n, None) for n in REFERENCE_TARGETS if n not in names and (root / n).is_dir()]
+    return tuple(evolved + extras)
+
+
+# --- one loader per kind of cached run ------------------------------------------------------
+
+@dataclass(frozen=True)
+class Trajectory:
+    """A simulated run of one body (``softregen grow --trajectory``, ``evolve.simulate_trajectory``):
+    ``t`` (F,) s, ``pos`` (F, voxels, 3) voxel lengths, ``material`` (voxels,), distance."""
+
+    t: np.ndarray
+    pos: np.ndarray
+    material: np.ndarray
+    morphology: np.ndarray
+    distance: float
+    settle_time: float
+
+    @classmethod
+    def from_dict(cls, d) -> "Trajectory":
+        return cls(np.asarray(d["t"]), np.asarray(d["pos"]), np.asarray(d["material"]),
+                   np.asarray(d["morphology"]), float(d["distance"]), float(d["settle_time"]))
+
+    @classmethod
+    def load(cls, path, rebuild: str) -> "Trajectory":
+        path = require(Path(path), rebuild)
+        try:
+            with np.load(path) as z:
+                return cls.from_dict(z)
+        except (OSError, KeyError, ValueError) as e:
+            raise CacheError(f"corrupt cached result {path} ({e}); rebuild it with: {rebuild}") from None
+
+    @classmethod
+    def simulate(cls, body, dim: int = 3, *, record_every: int = 500, **sim_overrides) -> "Trajectory":
+        """Simulate ``body`` at the paper's settings (full settle, as the cached distances)."""
+        from .evolve import simulate_trajectory
+
+        sim_overrides.setdefault("settle_early", False)
+        return cls.from_dict(simulate_trajectory(body, dim, record_every=record_every, **sim_overrides))
+
+    @property
+    def empty(self) -> bool:
+        return len(self.material) == 0
+
+    def frames(self, n: int = 5) -> np.ndarray:
+        """``n`` frame indices evenly spread from the settle time to the end."""
+        return np.linspace(np.searchsorted(self.t, self.settle_time), len(self.t) - 1, n).astype(int)
+
+    def draw(self, ax, *, view: str = "side", n: int = 5, size: float = 8.0, title: str | None = None):
+        """The body at ``n`` moments after the settle time, side by side (``render.locomotion_snapshots``;
+        each later frame shifted right by the body's width plus three voxels, on top of its real
+        displacement, so that small motions stay readable)."""
+        from . import render
+
+        if self.empty:
+            ax.text(0.5, 0.5, "empty body", ha="center", va="center", transform=ax.transAxes)
+            ax.set_axis_off()
+            return ax
+        return render.locomotion_snapshots(ax, self.pos, self.material, frames=self.frames(n), view=view,
+                                           spacing=np.ptp(self.pos[0, :, 0]) + 3, size=size, title=title)
+
+
+@dataclass(frozen=True)
+class EvolutionRun:
+    """A run folder of ``softregen evolve`` (``data/evolution/<run>``: Figs. 3-4), loaded."""
+
+    path: Path
+    config: "object"       # evolve.EvolutionConfig
+    seed: int
+    generations: "object"  # pandas DataFrame, one row per generation (generations.csv)
+    best: dict             # the arrays of best.npz
+    provenance: dict       # provenance.json ({} if absent)
+
+    @property
+    def name(self) -> str:
+        return self.path.name
+
+    @property
+    def rebuild(self) -> str:
+        return f"make -f data.mk {self.path}/best_trajectory.npz"
+
+    @property
+    def finished(self) -> bool:
+        return len(self.generations) == self.config.generations
+
+    @property
+    def best_fitness(self) -> float:
+        return float(self.generations["best_so_far"].iloc[-1])
+
+    @property
+    def best_generation(self) -> int:
+        return int(self.best["best_generation"])
+
+    @property
+    def best_body(self) -> np.ndarray:
+        return self.best["morphology"][self.best_generation]
+
+    @property
+    def scale(self) -> str:
+        """"population x generations done", e.g. "100 x 300"."""
+        return f"{self.config.population} x {len(self.generations)}"
+
+    @property
+    def wall_s(self) -> float | None:
+        return self.provenance.get("wall_s")
+
+    @property
+    def has_trajectory(self) -> bool:
+        return (self.path / "best_trajectory.npz").exists()
+
+    def trajectory(self) -> Trajectory:
+        """The best robot's recorded run (best_trajectory.npz)."""
+        return Trajectory.load(self.path / "best_trajectory.npz", self.rebuild)
+
+
+def load_evolution_run(path) -> EvolutionRun:
+    """An evolution run folder; a missing file raises CacheError naming it and the data.mk command."""
+    import pandas as pd
+
+    from . import evolve
+
+    path = Path(path)
+    rebuild = f"make -f data.mk {path}/best_trajectory.npz"
+    for f in ("config.json", "generations.csv", "best.npz"):
+        require(path / f, rebuild)
+    try:
+        r = evolve.load_run(path)
+    except (ValueError, KeyError, OSError, pd.errors.ParserError) as e:
+        raise CacheError(f"corrupt cached result {path} ({e}); rebuild it with: {rebuild}") from None
+    prov = read_json(path / "provenance.json", rebuild) if (path / "provenance.json").exists() else {}
+    return EvolutionRun(path, r.config, r.seed, r.generations, r.best, prov)
+
+
+def load_evolution(dim: int, scale_name: str | None = None, *, exclude=(), finished_only: bool = True,
+                   **toy) -> list[EvolutionRun]:
+    """The evolution runs of one dimension: ``data/evolution/<dim>d_*`` at SCALE=cached (except the
+    names in ``exclude``; only finished runs when any is finished, since a run still going would
+    cut every curve short), or the toy runs of ``toy_evolution_runs(**toy)`` at SCALE=tiny."""
+    scale_name = scale_name or scale()
+    if scale_name == "tiny":
+        return [load_evolution_run(p) for p in toy_evolution_runs(dim=dim, **toy)]
+    root = data_dir() / "evolution"
+    paths = sorted(p.parent for p in root.glob(f"{dim}d_*_s*/generations.csv") if p.parent.name not in exclude)
+    if not paths:
+        raise CacheError(f"no {dim}D evolution runs under {root}; rebuild them with: make -f data.mk evolution-{dim}d")
+    runs = [load_evolution_run(p) for p in paths]
+    return ([r for r in runs if r.finished] or runs) if finished_only else runs
+
+
+def fitness_by_network(runs, labels: dict, column: str = "best_so_far") -> dict:
+    """Per network of ``labels`` (name -> label) with runs: the mean over its runs of one
+    generations.csv column with a bootstrapped 95 % CI (``evolve.fitness_curve``)."""
+    from .evolve import fitness_curve
+
+    out = {}
+    for net in labels:
+        tables = [r.generations for r in runs if r.config.network == net]
+        if tables:
+            out[net] = fitness_curve(tables, column)
+    return out
+
+
+@dataclass(frozen=True)
+class RegenRun:
+    """A differentiable-regeneration run (``data/regen/<body>``: train-regen, then regrow --damage
+    all; Figs. 6-8, Tables 2-3). Each file is read when first used; a missing one raises
+    CacheError naming it and the command that rebuilds it."""
+
+    name: str
+    path: Path
+    paper: str | None = None  # the paper target this body stands for
+    rebuild: str = ""
+
+    def _rebuild(self) -> str:
+        return self.rebuild or f"make -f data.mk data/regen/{self.name}/eval.json"
+
+    @cached_property
+    def config(self) -> dict:
+        """config.json: the TrainConfig record, seed, target body, provenance."""
+        return read_json(self.path / "config.json", self._rebuild())
+
+    @cached_property
+    def summary(self) -> dict:
+        return read_json(self.path / "summary.json", self._rebuild())
+
+    @cached_property
+    def loss(self):
+        """loss.csv, one row per training step (loss, batch similarity, ...)."""
+        return read_table(self.path / "loss.csv", self._rebuild())
+
+    @cached_property
+    def eval(self) -> dict:
+        """eval.json of ``softregen regrow --damage all`` (growth, six cuts, stability, locomotion)."""
+        return read_json(self.path / "eval.json", self._rebuild())
+
+    @cached_property
+    def model(self):
+        """(NCA, payload) of model.pt."""
+        from .nca import load_model
+
+        path = require(self.path / "model.pt", self._rebuild())
+        try:
+            return load_model(path)
+        except ValueError as e:
+            raise CacheError(f"{e}; rebuild it with: {self._rebuild()}") from None
+
+    @property
+    def target(self) -> np.ndarray:
+        """The target body (from config.json, no torch needed)."""
+        from . import morphology
+
+        return morphology.from_layers(self.config["target_layers"], self.config["target_shape_zyx"])
+
+    @property
+    def locomotion(self) -> dict | None:
+        """eval.json's locomotion: original distance, and per cut damaged/regrown and ratios."""
+        return self.eval.get("locomotion")
+
+    def body(self, cut: str, which: str = "regrown") -> np.ndarray:
+        """The damaged or regrown body of the evaluation's first trial after one cut (the body
+        whose distance the locomotion record holds)."""
+        return np.array(self.eval["damage"][cut][f"{which}_example"], np.uint8)
+
+
+def load_regen(scale_name: str | None = None) -> dict:
+    """The differentiable-regeneration runs, by body name (see ``regen_runs``), as RegenRun."""
+    scale_name = scale_name or scale()
+    paths = regen_runs(scale_name)
+    papers = {t.name: t.paper for t in regen_targets("regen")} if scale_name == "cached" else {"tiny": PAPER_TARGETS[0]}
+    tiny = "a toy run (softregen.train.tiny_run), remade by the SCALE=tiny notebook"
+    return {n: RegenRun(n, Path(p), papers.get(n), tiny if scale_name == "tiny" else "")
+            for n, p in paths.items()}
+
+
+@dataclass(frozen=True)
+class EvolvedRegenRun:
+    """An evolutionary-regeneration run (``data/regen_evolved/<body>``: regen-evolve --locomotion;
+    Table 1, Fig. 5), read when first used; a missing file raises CacheError naming it and the
+    command that rebuilds it."""
+
+    name: str
+    path: Path
+    paper: str | None = None
+    rebuild: str = ""
+
+    def _rebuild(self) -> str:
+        return self.rebuild or f"make -f data.mk data/regen_evolved/{self.name}/locomotion.json"
+
+    @cached_property
+    def result(self) -> dict:
+        """``regen_evolve.load_result``: best genome, target, damaged start, regrown body, table."""
+        from . import regen_evolve
+
+        for f in ("result.npz", "generations.csv", "config.json"):
+            require(self.path / f, self._rebuild())
+        try:
+            return regen_evolve.load_result(self.path)
+        except (OSError, KeyError, ValueError) as e:
+            raise CacheError(f"corrupt cached result {self.path} ({e}); rebuild it with: {self._rebuild()}") from None
+
+    @property
+    def config(self):
+        """The run's RegenEvolutionConfig."""
+        from .regen_evolve import RegenEvolutionConfig
+
+        return RegenEvolutionConfig.from_dict(self.result["config"]["config"])
+
+    @property
+    def generations(self):
+        return self.result["generations"]
+
+    @cached_property
+    def locomotion(self) -> dict:
+        """locomotion.json: original, damaged and regrown distance and the two ratios."""
+        return read_json(self.path / "locomotion.json", self._rebuild())
+
+    @cached_property
+    def provenance(self) -> dict:
+        return read_json(self.path / "provenance.json", self._rebuild())
+
+    @property
+    def target(self) -> np.ndarray:
+        return self.result["target"]
+
+    @property
+    def damaged(self) -> np.ndarray:
+        return self.result["start_types"]
+
+    @property
+    def regrown(self) -> np.ndarray:
+        return self.result["regrown"]
+
+    @property
+    def matches(self) -> int:
+        return int(self.result["best_matches"])
+
+    @property
+    def grid_cells(self) -> int:
+        return int(self.result["grid_cells"])
+
+    @property
+    def similarity(self) -> float:
+        """Matched cells of the growth grid as a fraction (the paper's Table 1 similarity)."""
+        return self.matches / self.grid_cells
+
+
+def load_evolved_regen(scale_name: str | None = None, *, locomotion: bool = True) -> dict:
+    """The evolutionary-regeneration runs by body name: ``data/regen_evolved/<body>`` for the
+    targets of ``regen_targets("regen_evolved")`` at SCALE=cached; at SCALE=tiny one toy run of
+    ``softregen regen-evolve --tiny`` on walker.vxa (with its locomotion if asked)."""
+    scale_name = scale_name or scale()
+    if scale_name == "tiny":
+        from . import cli
+
+        folder = scratch_dir("regen_evolved_tiny") / "toy"
+        if not (folder / "result.npz").exists() or (locomotion and not (folder / "locomotion.json").exists()):
+            argv = ["regen-evolve", "data/morphologies/walker.vxa", "--tiny", "--quiet", "--out", str(folder)]
+            if cli.main(argv + (["--locomotion"] if locomotion else [])) != 0:
+                raise RuntimeError("the toy regen-evolve run failed")
+        return {"toy": EvolvedRegenRun("toy", folder, PAPER_TARGETS[0], "the SCALE=tiny notebook remakes it")}
+    root = data_dir() / "regen_evolved"
+    return {t.name: EvolvedRegenRun(t.name, root / t.name, t.paper) for t in regen_targets("regen_evolved")}

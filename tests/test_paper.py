@@ -28,3 +28,185 @@ def test_regen_runs_lists_the_cached_bodies(monkeypatch, tmp_path):
     runs = paper.regen_runs("cached")
     assert set(runs) == {"legged-038", "legged-025", "walker-047"}
     assert all(p.parent == tmp_path / "regen" for p in runs.values())
+
+
+# --- the paper's values ------------------------------------------------------------------------
+
+import numpy as np
+import pandas as pd
+
+from softregen import paper_values, regen_evolve, train
+from softregen.paper_values import CUTS, TARGETS
+
+
+def test_paper_tables_have_every_cell_with_a_citation():
+    for target in TARGETS:
+        for q in ("similarity", "original distance", "damaged", "regrown"):
+            assert paper_values.get("table1", target, q).where.startswith("Table 1")
+        for cut in CUTS:
+            assert 0 < paper_values.value("table3", target, cut) <= 1
+            for which in ("damaged", "regrown"):
+                assert paper_values.get("table2", target, f"{cut} {which}").where.startswith("Table 2")
+    t = paper_values.table()
+    assert t["where"].str.contains(r"paper\.tex l\. \d+").all()
+    assert len(t) == len(t[["topic", "target", "quantity"]].drop_duplicates())
+
+
+def test_paper_table1_is_self_consistent():
+    """The printed percentages follow from the printed distances and cell counts (the paper
+    truncates them, so within one percentage point)."""
+    for target in TARGETS:
+        v = lambda q: paper_values.value("table1", target, q)  # noqa: E731
+        assert abs(v("matched cells") / 729 - v("similarity")) < 0.01
+        for which in ("damaged", "regrown"):
+            assert 0 <= v(f"{which} distance") / v("original distance") - v(which) < 0.01
+
+
+def test_paper_values_lookup_errors_and_defaults():
+    with pytest.raises(KeyError, match="no 'left' for Quadruped"):
+        paper_values.get("table3", "Quadruped", "left")
+    assert paper_values.value("table3", None, "left") is None
+    assert paper_values.value("table3", "Biped", "sphere", default=float("nan")) != 0
+
+
+# --- the regeneration targets ---------------------------------------------------------------
+
+def test_reference_bodies_stand_in_without_a_targets_file(monkeypatch, tmp_path):
+    monkeypatch.setenv("SOFTREGEN_DATA", str(tmp_path))
+    for kind in paper.RUN_KINDS:
+        got = paper.regen_targets(kind)
+        assert [(t.name, t.paper) for t in got] == list(zip(paper.REFERENCE_TARGETS, paper.PAPER_TARGETS))
+
+
+def _write_targets(root, entries):
+    (root / "morphologies").mkdir(parents=True, exist_ok=True)
+    (root / "morphologies" / "targets.json").write_text(json.dumps({"targets": entries}))
+
+
+def test_evolved_targets_take_over_once_their_runs_are_cached(monkeypatch, tmp_path):
+    monkeypatch.setenv("SOFTREGEN_DATA", str(tmp_path))
+    _write_targets(tmp_path, [{"name": "three", "paper": "Multiped"}, {"name": "two", "paper": "Biped",
+                                                                       "generation": 7}])
+    # Listed but not run yet: the reference bodies still stand in.
+    assert paper.regen_targets("regen")[0] == paper.Target("walker-047", "Biped")
+    (tmp_path / "regen" / "two").mkdir(parents=True)
+    (tmp_path / "regen" / "legged-025").mkdir()
+    got = paper.regen_targets("regen")
+    assert [(t.name, t.paper) for t in got] == [("two", "Biped"), ("legged-025", None)]
+    assert got[0].info["generation"] == 7
+    (tmp_path / "regen" / "three").mkdir()
+    assert [t.name for t in paper.regen_targets("regen")] == ["two", "three", "legged-025"]  # paper order
+    assert list(paper.regen_runs("cached")) == ["two", "three", "legged-025"]
+    # The other kind of run switches over on its own.
+    assert paper.regen_targets("regen_evolved")[0].name == "walker-047"
+
+
+@pytest.mark.parametrize("entries", [[{"name": "a", "paper": "Quadruped"}], [{"paper": "Biped"}],
+                                     [{"name": "a", "paper": "Biped"}, {"name": "b", "paper": "Biped"}], []])
+def test_a_bad_targets_file_is_one_clear_error(monkeypatch, tmp_path, entries):
+    monkeypatch.setenv("SOFTREGEN_DATA", str(tmp_path))
+    _write_targets(tmp_path, entries)
+    with pytest.raises(paper.CacheError, match="targets.json"):
+        paper.regen_targets()
+
+
+# --- loaders on synthetic run folders --------------------------------------------------------
+
+def test_regen_run_reads_each_file_when_used_and_names_the_missing_one(tmp_path):
+    run = paper.RegenRun("body", tmp_path / "body")
+    (tmp_path / "body").mkdir()
+    with pytest.raises(paper.CacheError) as e:
+        run.eval
+    msg = str(e.value)
+    assert "body/eval.json" in msg and "make -f data.mk data/regen/body/eval.json" in msg and "\n" not in msg
+    target = train.tiny_body()
+    from softregen import morphology
+
+    (tmp_path / "body" / "config.json").write_text(json.dumps(
+        {"target_layers": morphology.to_layers(target), "target_shape_zyx": list(target.shape)}))
+    (tmp_path / "body" / "loss.csv").write_text("step,loss\n0,1.5\n1,0.5\n")
+    assert np.array_equal(run.target, target)
+    assert run.loss["loss"].tolist() == [1.5, 0.5]
+    with pytest.raises(paper.CacheError, match="model.pt"):
+        run.model
+
+
+def test_regen_run_loads_a_tiny_training_run(tmp_path):
+    folder = train.tiny_run(tmp_path / "tiny", steps=3)
+    run = paper.RegenRun("tiny", folder)
+    model, payload = run.model
+    assert np.array_equal(run.target, payload["target"])
+    assert run.summary["steps"] == len(run.loss) == 3
+    assert set(run.eval["damage"]) == set(CUTS)
+    assert run.body("left", "damaged").shape == run.target.shape
+
+
+def test_evolved_regen_run_round_trip(tmp_path):
+    body = train.tiny_body()
+    big = np.zeros((7, 7, 7), np.uint8)
+    big[1:6, 1:6, 1:6] = body
+    cfg = regen_evolve.RegenEvolutionConfig.tiny("ff")
+    out = regen_evolve.run(cfg, regen_evolve.start_from_body(big, "left"), 0, tmp_path / "toy", progress=False)
+    run = paper.EvolvedRegenRun("toy", out)
+    assert np.array_equal(run.target, big)
+    assert not run.damaged[:, :, :3].any()
+    assert run.grid_cells == 729 and run.similarity == run.matches / 729
+    assert run.matches == int(regen_evolve.matches(run.regrown[None], regen_evolve.start_from_body(big, "left"))[0])
+    assert run.config == cfg
+    assert len(run.generations) == cfg.generations
+    with pytest.raises(paper.CacheError, match=r"toy/locomotion.json.*make -f data.mk data/regen_evolved/toy"):
+        run.locomotion
+    (out / "result.npz").unlink()
+    with pytest.raises(paper.CacheError, match="result.npz"):
+        paper.EvolvedRegenRun("toy", out).regrown
+
+
+def test_evolution_run_names_the_missing_file(tmp_path):
+    (tmp_path / "3d_ff_p4_g2_s0").mkdir()
+    with pytest.raises(paper.CacheError, match=r"config.json.*best_trajectory.npz"):
+        paper.load_evolution_run(tmp_path / "3d_ff_p4_g2_s0")
+
+
+def test_fitness_by_network_averages_runs_of_each_network():
+    class Run:
+        def __init__(self, net, values):
+            self.config = type("C", (), {"network": net})()
+            self.generations = pd.DataFrame({"best_so_far": values})
+
+    runs = [Run("ff", [1.0, 2.0, 3.0]), Run("ff", [3.0, 4.0, 5.0]), Run("lstm", [7.0, 7.0])]
+    curves = paper.fitness_by_network(runs, {"ff": "feed forward", "lstm": "LSTM", "cnn": "none"})
+    assert set(curves) == {"ff", "lstm"}
+    assert curves["ff"]["mean"].tolist() == [2.0, 3.0, 4.0]
+    assert (curves["ff"]["low"] <= curves["ff"]["mean"]).all() and (curves["ff"]["high"] >= curves["ff"]["mean"]).all()
+    assert curves["lstm"]["low"].tolist() == [7.0, 7.0] == curves["lstm"]["high"].tolist()
+
+
+# --- the cached runs ------------------------------------------------------------------------
+
+DATA = paper.Path(__file__).resolve().parents[1] / "data"
+needs_data = pytest.mark.skipif(not (DATA / "regen").is_dir(), reason="no cached data/")
+
+
+@needs_data
+def test_cached_runs_of_both_kinds_share_their_targets(monkeypatch):
+    monkeypatch.setenv("SOFTREGEN_DATA", str(DATA))
+    regen, evolved = paper.load_regen("cached"), paper.load_evolved_regen("cached")
+    for name in set(regen) & set(evolved):
+        assert np.array_equal(regen[name].target, evolved[name].target)
+        # The same body at the same settings travels the same distance in both records.
+        assert regen[name].locomotion["original"] == pytest.approx(evolved[name].locomotion["original"])
+        assert regen[name].paper == evolved[name].paper
+    assert [r.paper for r in regen.values() if r.paper] == [p for p in paper.PAPER_TARGETS
+                                                            if p in {r.paper for r in regen.values()}]
+
+
+@needs_data
+def test_cached_evolution_run_and_its_trajectory(monkeypatch):
+    monkeypatch.setenv("SOFTREGEN_DATA", str(DATA))
+    runs = paper.load_evolution(3, "cached")
+    assert runs and all(r.finished for r in runs)
+    r = next(r for r in runs if r.has_trajectory and r.best_body.any())
+    traj = r.trajectory()
+    assert np.array_equal(traj.morphology, r.best_body)
+    assert traj.distance == pytest.approx(float(r.best["distance"][r.best_generation]))
+    assert traj.pos.shape[1] == len(traj.material) == int((r.best_body > 0).sum())
