@@ -395,20 +395,42 @@ class NCA(torch.nn.Module):
 
 # --- states and morphologies -----------------------------------------------------------------
 
+def centre_cell(shape) -> tuple:
+    """The grid centre (z, y, x): where the paper puts the seed."""
+    return tuple(int(s) // 2 for s in shape)
+
+
+def seed_cell(target) -> tuple:
+    """Where a target's seed goes: the grid centre when the target fills it (the paper's
+    seed), else the target's filled cell nearest to the centre (ties: the first in z, y, x
+    order). A seed on an empty cell must grow a bridge of living cells that the loss wants
+    empty; most random legged bodies do not fill their centre."""
+    target = np.asarray(target)
+    c = centre_cell(target.shape)
+    if target[c] != EMPTY or not target.any():
+        return c
+    filled = np.argwhere(target != EMPTY)  # in z, y, x order
+    d2 = ((filled - np.array(c)) ** 2).sum(1)
+    return tuple(int(v) for v in filled[int(np.argmin(d2))])
+
+
 def seed_state(shape, config: NCAConfig = NCAConfig(), *, generator: torch.Generator | None = None,
-               batch: int | None = None) -> torch.Tensor:
-    """The single-cell seed: at the grid centre a soft cell (soft logit 1, alive 1, hidden
-    uniform in [0, 1)); every other cell dead (empty channel 1, all else 0).
+               batch: int | None = None, cell=None) -> torch.Tensor:
+    """The single-cell seed: at ``cell`` (default the grid centre) a soft cell (soft logit 1,
+    alive 1, hidden uniform in [0, 1)); every other cell dead (empty channel 1, all else 0).
 
     Returns (Z, Y, X, C), or (batch, Z, Y, X, C) with independent hidden draws.
     """
     Z, Y, X = (int(s) for s in shape)
     if min(Z, Y, X) < 1:
         raise ValueError(f"grid shape must be positive, got {shape}")
+    cz, cy, cx = centre_cell(shape) if cell is None else (int(v) for v in cell)
+    if not (0 <= cz < Z and 0 <= cy < Y and 0 <= cx < X):
+        raise ValueError(f"seed cell {tuple(cell)} is outside the {Z}x{Y}x{X} grid")
     n = 1 if batch is None else int(batch)
     s = torch.zeros(n, Z, Y, X, config.channels)
     s[..., EMPTY] = 1.0
-    c = (slice(None), Z // 2, Y // 2, X // 2)
+    c = (slice(None), cz, cy, cx)
     s[c + (EMPTY,)] = 0.0
     s[c + (SOFT,)] = 1.0
     s[c + (config.alive,)] = 1.0
@@ -422,14 +444,15 @@ def types(state: torch.Tensor, config: NCAConfig = NCAConfig()) -> np.ndarray:
         return state[..., :config.num_types].argmax(-1).cpu().numpy().astype(np.uint8)
 
 
-def grow(model: NCA, shape, steps: int, *, seed: int = 0, record: bool = False, start=None):
-    """Grow from the seed (or ``start``, a (Z, Y, X, C) state) for ``steps`` steps, without gradient.
+def grow(model: NCA, shape, steps: int, *, seed: int = 0, record: bool = False, start=None, cell=None):
+    """Grow from the seed at ``cell`` (default the centre; a trained model's is its payload's
+    ``seed_cell``), or from ``start``, a (Z, Y, X, C) state, for ``steps`` steps, without gradient.
 
     Returns the final state, or with ``record`` the list of morphologies after each step
     (index 0 is the start) as well.
     """
     gen = torch.Generator().manual_seed(int(seed))
-    x = seed_state(shape, model.config, generator=gen) if start is None else start
+    x = seed_state(shape, model.config, generator=gen, cell=cell) if start is None else start
     x = x[None]
     history = [types(x[0], model.config)]
     with torch.no_grad():
@@ -460,4 +483,8 @@ def load_model(path) -> tuple[NCA, dict]:
         model.load_state_dict(payload["state_dict"])
     except (KeyError, RuntimeError, TypeError, EOFError, ValueError, pickle.UnpicklingError) as e:
         raise ValueError(f"{path} is not a softregen NCA model ({e})") from None
+    if "target" in payload and "seed_cell" not in payload:
+        payload["seed_cell"] = centre_cell(np.shape(payload["target"]))  # models saved before seed_cell
+    if "seed_cell" in payload:
+        payload["seed_cell"] = tuple(int(v) for v in payload["seed_cell"])
     return model, payload

@@ -51,7 +51,7 @@ import torch
 import torch.nn.functional as F
 
 from . import damage, morphology, provenance
-from .nca import EMPTY, NCA, NCAConfig, save_model, seed_state
+from .nca import EMPTY, NCA, NCAConfig, centre_cell, save_model, seed_cell, seed_state
 
 
 @dataclass(frozen=True)
@@ -64,10 +64,10 @@ class TrainConfig:
     max_steps: int = 64              #   (inclusive)
     lr: float = 2e-3                 # Adam learning rate (Sudhakaran et al.; the authors' release: 2e-4)
     lr_decay: float = 0.9999         # exponential lr decay per training step
-    steps: int = 20000               # maximum number of training steps
+    steps: int = 20000               # maximum number of training steps (the paper's), restarts included
     loss_threshold: float = 0.0      # stop once the mean loss of the last `threshold_window` steps is below this (0: never)
-    similarity_threshold: float = 0.0  # stop once the mean batch similarity of the last `threshold_window` steps reaches this (0: never)
-    threshold_window: int = 100      # steps averaged for the stopping tests
+    similarity_threshold: float = 0.999  # stop once the mean batch similarity of the last `threshold_window` steps reaches this (0: never)
+    threshold_window: int = 200      # steps averaged for the stopping tests
     iou: str = "argmax"              # IoU term: "argmax" (reference, no gradient) or "soft" (differentiable)
     checkpoint_every: int = 250      # training steps between checkpoints
     threads: int = 1                 # torch threads (fixed so that a resumed run reproduces exactly)
@@ -75,6 +75,10 @@ class TrainConfig:
     alive_weight: float = 1.0        # weight of the MSE(clip(alive, 0, 1), target occupancy) term (0: the paper's loss)
     overflow_weight: float = 1.0     # weight of the penalty on state values outside +-overflow_bound (0: off)
     overflow_bound: float = 5.0      #   (Niklasson et al.'s overflow loss; keeps the pool's states bounded)
+    last_layer_init: str = "zero"    # the update's last layer starts at "zero" (Mordvintsev et al.) or "normal" N(0, init_std) (the authors)
+    seed_placement: str = "nearest"  # seed cell: "centre" of the grid (the paper), or "nearest" filled target cell to it
+    dead_patience: int = 20          # restart once every pool state has been dead for this many consecutive steps (0: never)
+    max_restarts: int = 3            # fresh initialisations (drawn from the seed) before the run is declared failed
     nca: NCAConfig = field(default_factory=NCAConfig)  # the network
 
     def __post_init__(self):
@@ -92,11 +96,25 @@ class TrainConfig:
             raise ValueError(f"similarity_threshold must be in [0, 1], got {self.similarity_threshold}")
         if self.lr <= 0 or self.alive_weight < 0:
             raise ValueError(f"need lr > 0 and alive_weight >= 0, got {self.lr}, {self.alive_weight}")
+        if self.last_layer_init not in ("zero", "normal"):
+            raise ValueError(f"last_layer_init must be 'zero' or 'normal', got {self.last_layer_init!r}")
+        if self.seed_placement not in ("nearest", "centre"):
+            raise ValueError(f"seed_placement must be 'nearest' or 'centre', got {self.seed_placement!r}")
+        if self.dead_patience < 0 or self.max_restarts < 0:
+            raise ValueError("dead_patience and max_restarts must be >= 0")
 
     @classmethod
     def paper(cls, **kw) -> "TrainConfig":
         """Algorithm 1 with the authors' released network (depthwise perception, 32-32)."""
         return cls(**kw)
+
+    @classmethod
+    def before_issue_11(cls, **kw) -> "TrainConfig":
+        """The defaults before the zero-initialised last layer and the seed on the body:
+        the authors' N(0, 0.1) last layer and the seed at the grid centre, no stopping rule
+        (bench/regen_sweep.py compares them)."""
+        return cls(**{**dict(last_layer_init="normal", seed_placement="centre", similarity_threshold=0.0,
+                             threshold_window=100), **kw})
 
     @classmethod
     def tiny(cls, **kw) -> "TrainConfig":
@@ -112,7 +130,10 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "TrainConfig":
-        return cls(**{**d, "nca": NCAConfig.from_dict(d["nca"])})
+        """A saved config; runs saved before a field existed get the value they ran with."""
+        legacy = dict(last_layer_init="normal", seed_placement="centre", dead_patience=0, max_restarts=0,
+                      similarity_threshold=0.0, threshold_window=100)
+        return cls(**{**legacy, **d, "nca": NCAConfig.from_dict(d["nca"])})
 
 
 # --- loss ------------------------------------------------------------------------------------
@@ -160,7 +181,31 @@ def overflow_penalty(state: torch.Tensor, bound: float) -> torch.Tensor:
     return (state - state.clamp(-bound, bound)).abs().sum(-1).mean()
 
 
-LOG_FIELDS = ("step", "loss", "ce_filled", "ce_empty", "iou", "similarity", "lr", "nca_steps", "wall_s")
+LOG_FIELDS = ("step", "loss", "ce_filled", "ce_empty", "iou", "similarity", "lr", "nca_steps", "wall_s",
+              "attempt", "alive_states")
+
+
+class TrainingFailed(RuntimeError):
+    """A run that produced no model: its pool died in every attempt, or its model grows nothing.
+    summary.json and the checkpoint are written; model.pt is not."""
+
+    def __init__(self, message: str, summary: dict):
+        super().__init__(message)
+        self.summary = summary
+
+
+def attempt_seed(seed: int, attempt: int) -> int:
+    """The seed of a run's ``attempt``-th initialisation: the run's own for the first, then a
+    stream drawn deterministically from it."""
+    if attempt == 0:
+        return int(seed)
+    return int(np.random.SeedSequence([int(seed), int(attempt)]).generate_state(1)[0])
+
+
+def dead_states(state: torch.Tensor, config: NCAConfig) -> torch.Tensor:
+    """(B,) bools: states with no living cell (no alive value above the threshold anywhere),
+    which every later update leaves dead and which carry no gradient."""
+    return ~(state[..., config.alive] > config.alive_threshold).flatten(1).any(1)
 
 
 class Trainer:
@@ -176,16 +221,37 @@ class Trainer:
         self.seed = int(seed)
         self.shape = self.target_np.shape
         self.target = torch.from_numpy(self.target_np.astype(np.int64))
-        self.model = NCA(config.nca, seed=self.seed)
-        self.opt = torch.optim.Adam(self.model.parameters(), lr=config.lr)
-        self.sched = torch.optim.lr_scheduler.ExponentialLR(self.opt, gamma=config.lr_decay)
-        self.rng = np.random.default_rng(self.seed)
-        self.gen = torch.Generator().manual_seed(self.seed + 1)
-        self.pool = seed_state(self.shape, config.nca, generator=self.gen, batch=config.pool_size)
+        self.seed_cell = seed_cell(self.target_np) if config.seed_placement == "nearest" else centre_cell(self.shape)
         self.step = 0
         self.wall_s = 0.0
+        self.restarts: list[dict] = []   # one entry per fresh initialisation after a dead pool
+        self._initialise(0)
+
+    def _initialise(self, attempt: int) -> None:
+        """Model, optimiser, schedule, random streams and pool of one attempt."""
+        config, s = self.config, attempt_seed(self.seed, attempt)
+        self.attempt = attempt
+        self.model = NCA(config.nca, seed=s)
+        if config.last_layer_init == "zero":
+            with torch.no_grad():
+                self.model.weights[-1].zero_()  # the first updates change nothing: the seed lives
+        self.opt = torch.optim.Adam(self.model.parameters(), lr=config.lr)
+        self.sched = torch.optim.lr_scheduler.ExponentialLR(self.opt, gamma=config.lr_decay)
+        self.rng = np.random.default_rng(s)
+        self.gen = torch.Generator().manual_seed(s + 1)
+        self.pool = self._seeds(config.pool_size)
         self.recent: list[float] = []
         self.recent_sim: list[float] = []
+        self.dead_steps = 0
+
+    def _seeds(self, n: int | None = None) -> torch.Tensor:
+        return seed_state(self.shape, self.config.nca, generator=self.gen, batch=n, cell=self.seed_cell)
+
+    def restart(self) -> None:
+        """Start again from a fresh initialisation (the pool died); the step count goes on."""
+        self.restarts.append({"attempt": self.attempt + 1, "at_step": self.step,
+                              "seed": attempt_seed(self.seed, self.attempt + 1)})
+        self._initialise(self.attempt + 1)
 
     # -- checkpoints --
 
@@ -195,17 +261,21 @@ class Trainer:
                 "sched": self.sched.state_dict(), "pool": self.pool,
                 "rng": self.rng.bit_generator.state, "gen": self.gen.get_state(),
                 "step": self.step, "wall_s": self.wall_s, "recent": list(self.recent),
-                "recent_sim": list(self.recent_sim)}
+                "recent_sim": list(self.recent_sim), "attempt": self.attempt,
+                "restarts": list(self.restarts), "dead_steps": self.dead_steps}
 
     def load_state_dict(self, d: dict) -> None:
         # The step budget and the stopping rule may change between runs; nothing else may.
-        budget = ("steps", "loss_threshold", "similarity_threshold", "threshold_window", "checkpoint_every")
-        saved = {**TrainConfig().to_dict(), **d["config"]}  # fields added later take their defaults
+        budget = ("steps", "loss_threshold", "similarity_threshold", "threshold_window", "checkpoint_every",
+                  "max_restarts")
+        saved = TrainConfig.from_dict(d["config"]).to_dict()  # fields added later take the value the run had
         same = {k: v for k, v in saved.items() if k not in budget} == \
             {k: v for k, v in self.config.to_dict().items() if k not in budget}
         if not same or d["seed"] != self.seed or not np.array_equal(d["target"], self.target_np):
             raise ValueError("checkpoint belongs to a different run (config, seed or target differ); "
                              "use a new --out folder")
+        if d.get("attempt", 0) != self.attempt:
+            self._initialise(d["attempt"])
         self.model.load_state_dict(d["model"])
         self.opt.load_state_dict(d["opt"])
         self.sched.load_state_dict(d["sched"])
@@ -214,6 +284,8 @@ class Trainer:
         self.gen.set_state(d["gen"])
         self.step, self.wall_s, self.recent = d["step"], d["wall_s"], list(d["recent"])
         self.recent_sim = list(d.get("recent_sim", []))
+        self.restarts = list(d.get("restarts", []))
+        self.dead_steps = int(d.get("dead_steps", 0))
 
     def save_checkpoint(self, path: Path) -> None:
         provenance.atomic_torch_save(self.state_dict(), path)
@@ -229,7 +301,7 @@ class Trainer:
                                    alive_weight=cfg.alive_weight)["loss"]
         order = torch.argsort(rank, descending=True, stable=True)
         batch, idx = batch[order], idx[order.numpy()]
-        batch[0] = seed_state(self.shape, cfg.nca, generator=self.gen)
+        batch[0] = self._seeds()
         for i in range(cfg.batch_size - cfg.num_damaged, cfg.batch_size):
             mask = damage.sphere_mask(self.shape, damage.random_centre(self.shape, self.rng), cfg.damage_radius)
             batch[i] = damage.apply(batch[i], mask)
@@ -252,7 +324,10 @@ class Trainer:
         self.sched.step()
         self.pool[torch.from_numpy(idx)] = out.detach()
         self.step += 1
-        row = {"step": self.step, "loss": loss.item(), "lr": lr, "nca_steps": nca_steps}
+        alive_states = int((~dead_states(self.pool, cfg.nca)).sum())
+        self.dead_steps = self.dead_steps + 1 if alive_states == 0 else 0
+        row = {"step": self.step, "loss": loss.item(), "lr": lr, "nca_steps": nca_steps,
+               "attempt": self.attempt, "alive_states": alive_states}
         for k in ("ce_filled", "ce_empty", "iou"):
             row[k] = terms[k].mean().item()
         row["similarity"] = float(_similarities(out.detach(), self.target_np, cfg.nca.num_types).mean())
@@ -284,9 +359,26 @@ def _truncate_log(path: Path, step: int) -> None:
         w.writerows(r for r in rows if int(r["step"]) <= step)
 
 
+STOP_RULES = {
+    "similarity_threshold": "the similarity rule",
+    "loss_threshold": "the loss threshold",
+    "steps": "the step budget",
+    "interrupted": "an interruption (SIGTERM)",
+    "pool_died": "a dead pool",
+    "grows_nothing": "a model that grows nothing",
+}
+
+
 def train(target, out_dir, config: TrainConfig = TrainConfig(), *, seed: int = 0, target_name: str = "",
           progress: bool = False) -> dict:
-    """Run (or resume) Algorithm 1 in ``out_dir``; returns the summary also written to summary.json."""
+    """Run (or resume) Algorithm 1 in ``out_dir``; returns the summary also written to summary.json.
+
+    If every state of the pool stays dead for ``config.dead_patience`` steps, training starts
+    again from a fresh initialisation (``attempt_seed``), up to ``config.max_restarts`` times.
+    A run whose pool died in every attempt, or whose final model grows nothing from its seed,
+    raises ``TrainingFailed`` after writing summary.json and the checkpoint, and writes no
+    model.pt (a stale one from an earlier run in the folder is removed).
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(config.threads)
@@ -300,7 +392,7 @@ def train(target, out_dir, config: TrainConfig = TrainConfig(), *, seed: int = 0
             log_path.unlink()
         provenance.atomic_write_json(out / "config.json", provenance.record(
             config.to_dict(), trainer.seed, target_name=target_name, target_shape_zyx=list(trainer.shape),
-            target_layers=morphology.to_layers(trainer.target_np)))
+            target_layers=morphology.to_layers(trainer.target_np), seed_cell=list(trainer.seed_cell)))
     new_log = not log_path.exists()
     bar = None
     if progress:
@@ -324,6 +416,16 @@ def train(target, out_dir, config: TrainConfig = TrainConfig(), *, seed: int = 0
             if trainer.converged():
                 stop = trainer.converged()
                 break
+            if config.dead_patience and trainer.dead_steps >= config.dead_patience:
+                if len(trainer.restarts) >= config.max_restarts:
+                    stop = "pool_died"
+                    break
+                trainer.restart()
+                f.flush()
+                trainer.save_checkpoint(ckpt)
+                if bar is not None:
+                    bar.write(f"the pool died (every state dead for {config.dead_patience} steps) at step "
+                              f"{trainer.step}: restart {len(trainer.restarts)} of {config.max_restarts}")
             t0 = time.perf_counter()
             row = trainer.train_step()
             trainer.wall_s += time.perf_counter() - t0
@@ -331,7 +433,7 @@ def train(target, out_dir, config: TrainConfig = TrainConfig(), *, seed: int = 0
             writer.writerow(row)
             if bar is not None:
                 bar.update(1)
-                bar.set_postfix(loss=f"{row['loss']:.4f}")
+                bar.set_postfix(loss=f"{row['loss']:.4f}", sim=f"{row['similarity']:.4f}")
             if trainer.step % 10 == 0:
                 f.flush()
             if trainer.step % config.checkpoint_every == 0:
@@ -344,9 +446,20 @@ def train(target, out_dir, config: TrainConfig = TrainConfig(), *, seed: int = 0
     if bar is not None:
         bar.close()
     trainer.save_checkpoint(ckpt)
-    save_model(trainer.model, out / "model.pt", target=trainer.target_np, seed=trainer.seed,
-               steps=trainer.step, target_name=target_name)
+    grown = grown_voxels(trainer.model, trainer.shape, trainer.seed_cell)
+    if stop != "pool_died" and grown == 0:
+        stop = "grows_nothing"
+    failed = stop in ("pool_died", "grows_nothing")
+    model_path = out / "model.pt"
+    if failed:
+        model_path.unlink(missing_ok=True)
+    else:
+        save_model(trainer.model, model_path, target=trainer.target_np, seed=trainer.seed,
+                   steps=trainer.step, target_name=target_name, seed_cell=trainer.seed_cell,
+                   attempt=trainer.attempt)
     summary = {"target_name": target_name, "seed": trainer.seed, "steps": trainer.step, "stop": stop,
+               "ok": not failed, "grown_voxels": grown, "seed_cell": list(trainer.seed_cell),
+               "attempt": trainer.attempt, "restarts": list(trainer.restarts),
                "final_loss": trainer.recent[-1] if trainer.recent else None,
                "mean_loss_last_window": float(np.mean(trainer.recent)) if trainer.recent else None,
                "mean_similarity_last_window": float(np.mean(trainer.recent_sim)) if trainer.recent_sim else None,
@@ -354,7 +467,43 @@ def train(target, out_dir, config: TrainConfig = TrainConfig(), *, seed: int = 0
                "it_per_s": round(trainer.step / trainer.wall_s, 3) if trainer.wall_s else None,
                "code_version": provenance.code_version(), "finished_utc": _utc()}
     provenance.atomic_write_json(out / "summary.json", summary)
+    if failed:
+        raise TrainingFailed(closing_line(summary, config), summary)
     return summary
+
+
+def closing_line(summary: dict, config: TrainConfig) -> str:
+    """One line saying how a run ended and which rule stopped it."""
+    stop, steps = summary["stop"], summary["steps"]
+    sim = summary.get("mean_similarity_last_window")
+    sim_txt = f"{sim:.4f}" if sim is not None else "n/a"
+    win = config.threshold_window
+    restarts = len(summary.get("restarts") or [])
+    after = f" after {restarts} restart{'s' if restarts != 1 else ''}" if restarts else ""
+    if stop == "similarity_threshold":
+        return (f"stopped by the similarity rule at step {steps}{after}: mean batch similarity {sim_txt} over "
+                f"the last {win} steps >= {config.similarity_threshold}")
+    if stop == "loss_threshold":
+        return (f"stopped by the loss threshold at step {steps}{after}: mean loss "
+                f"{summary['mean_loss_last_window']:.4f} over the last {win} steps < {config.loss_threshold}")
+    if stop == "steps":
+        rule = (f"; the similarity rule ({config.similarity_threshold} over {win} steps) was not met"
+                if config.similarity_threshold > 0 else "")
+        return f"stopped by the step budget ({config.steps} steps){after}: mean batch similarity {sim_txt}{rule}"
+    if stop == "interrupted":
+        return f"interrupted at step {steps}: rerun the same command to resume"
+    if stop == "pool_died":
+        return (f"training failed: every pool state was dead for {config.dead_patience} steps in each of "
+                f"{restarts + 1} initialisations (at step {steps}); no model written")
+    return (f"training failed: the model grows nothing from its seed after {steps} steps{after}; "
+            f"no model written")
+
+
+def grown_voxels(model: NCA, shape, cell, steps: int = 60, seed: int = 0) -> int:
+    """Non-empty cells a model grows from its seed in ``steps`` steps: 0 for a dead model."""
+    from .nca import grow, types
+
+    return int((types(grow(model, shape, steps, seed=seed, cell=cell), model.config) != EMPTY).sum())
 
 
 def threading_main() -> bool:
@@ -401,10 +550,11 @@ def run_trials(model: NCA, start: torch.Tensor, steps: int, target_np: np.ndarra
 
 def evaluate(model: NCA, target, *, trials: int = 8, grow_steps: int = 60, regrow_steps: int = 200,
              stability_steps: int = 1000, damage_kinds=damage.CUTS, seed: int = 0,
-             record_every: int = 1) -> dict:
+             record_every: int = 1, cell=None) -> dict:
     """Growth, regrowth after each damage and stability, each over ``trials`` stochastic runs.
 
-    Growth starts from the seed (the seeds' hidden channels are drawn with ``seed``). Each damage
+    Growth starts from the seed at ``cell`` (default the grid centre; a trained model's is its
+    payload's ``seed_cell``; the seeds' hidden channels are drawn with ``seed``). Each damage
     is applied to the grown bodies after ``grow_steps`` and followed by ``regrow_steps`` steps.
     Returns plain data (lists) ready for JSON: per-step similarity curves, final similarities
     per trial, and the first growth step at which each trial matched the target exactly.
@@ -412,7 +562,7 @@ def evaluate(model: NCA, target, *, trials: int = 8, grow_steps: int = 60, regro
     target_np = morphology.validate(target, name="target")
     shape = target_np.shape
     gen = torch.Generator().manual_seed(int(seed))
-    start = seed_state(shape, model.config, generator=gen, batch=trials)
+    start = seed_state(shape, model.config, generator=gen, batch=trials, cell=cell)
     grown, curve = run_trials(model, start, grow_steps, target_np, seed=seed + 1, record_every=record_every)
     sims = np.stack([c[1] for c in curve]) if curve else None
     first_exact = []
@@ -424,7 +574,10 @@ def evaluate(model: NCA, target, *, trials: int = 8, grow_steps: int = 60, regro
         "grow_steps": grow_steps, "regrow_steps": regrow_steps, "stability_steps": stability_steps,
         "growth": {"steps": [c[0] for c in curve], "similarity": [c[1].tolist() for c in curve],
                    "final": _similarities(grown, target_np, model.config.num_types).tolist(),
+                   "voxels": [int(v) for v in (grown[..., :model.config.num_types].argmax(-1) != EMPTY)
+                              .flatten(1).sum(1)],
                    "first_exact_step": first_exact},
+        "seed_cell": list(centre_cell(shape) if cell is None else (int(v) for v in cell)),
         "grown_example": nca_types_list(grown[0], model.config),
         "damage": {},
     }
@@ -456,14 +609,14 @@ def nca_types_list(state: torch.Tensor, config: NCAConfig) -> list:
 
 
 def regrow_once(model: NCA, target, kind: str, *, grow_steps: int = 60, regrow_steps: int = 200,
-                seed: int = 0, radius: float = 3.0) -> dict:
+                seed: int = 0, radius: float = 3.0, cell=None) -> dict:
     """Grow from the seed, apply one damage, regrow: the bodies and their similarities to the target."""
     from .metrics import similarity
     from .nca import grow, types
 
     target_np = morphology.validate(target, name="target")
     shape = target_np.shape
-    grown = grow(model, shape, grow_steps, seed=seed)
+    grown = grow(model, shape, grow_steps, seed=seed, cell=cell)
     mask = damage.mask_for(kind, shape, rng=np.random.default_rng(seed), radius=radius)
     damaged = damage.apply(grown, mask)
     regrown = grow(model, shape, regrow_steps, seed=seed + 1, start=damaged)
@@ -502,7 +655,8 @@ def tiny_run(folder, *, steps: int = 20) -> Path:
     if not (folder / "eval.json").exists():
         train(tiny_body(), folder, TrainConfig.tiny(steps=steps), seed=0, target_name="tiny")
         model, payload = load_model(folder / "model.pt")
-        res = evaluate(model, payload["target"], trials=2, grow_steps=8, regrow_steps=8, stability_steps=16)
+        res = evaluate(model, payload["target"], trials=2, grow_steps=8, regrow_steps=8, stability_steps=16,
+                       cell=payload["seed_cell"])
         res["provenance"] = provenance.record({"trials": 2, "grow_steps": 8, "regrow_steps": 8}, 0)
         provenance.atomic_write_json(folder / "eval.json", res)
     return folder

@@ -51,7 +51,8 @@ def test_only_soft_iou_carries_gradient(body):
 
 
 def test_pool_step_follows_algorithm_1(body):
-    cfg = train.TrainConfig.tiny(steps=1)
+    # the authors' N(0, 0.1) last layer: every state of the batch changes in the first step
+    cfg = train.TrainConfig.tiny(steps=1, last_layer_init="normal")
     tr = train.Trainer(body, cfg, seed=0)
     before = tr.pool.clone()
     row = tr.train_step()
@@ -196,3 +197,140 @@ def test_overflow_weight_changes_training(body, tmp_path):
     wa = [p.detach() for p in load_model(tmp_path / "a" / "model.pt")[0].parameters()]
     wb = [p.detach() for p in load_model(tmp_path / "b" / "model.pt")[0].parameters()]
     assert any(not torch.equal(x, y) for x, y in zip(wa, wb))
+
+
+# --- issue 11: training that does not collapse, a guard for what remains -----------------------
+
+def test_seed_cell_is_the_centre_or_the_nearest_filled_cell():
+    from softregen.nca import seed_cell, seed_state
+
+    m = np.zeros((5, 5, 5), np.uint8)
+    m[2, 2, 2] = 1
+    assert seed_cell(m) == (2, 2, 2)
+    m[2, 2, 2] = 0
+    m[0, 0, 0] = m[2, 2, 4] = m[2, 4, 2] = 3   # two cells at distance 2: the first in z, y, x order
+    assert seed_cell(m) == (2, 2, 4)
+    s = seed_state(m.shape, cell=seed_cell(m))
+    assert s[2, 2, 4, 5] == 1.0 and s[2, 2, 2, 0] == 1.0
+    with pytest.raises(ValueError, match="outside"):
+        seed_state(m.shape, cell=(5, 0, 0))
+
+
+def test_zero_last_layer_keeps_the_seed_alive_through_the_first_rollout(body):
+    from softregen.nca import grow, types
+
+    for seed in range(4):
+        tr = train.Trainer(body, train.TrainConfig.tiny(), seed=seed)
+        assert tr.model.weights[-1].abs().sum() == 0
+        grown = types(grow(tr.model, body.shape, 64, seed=seed, cell=tr.seed_cell), tr.model.config)
+        assert grown[tr.seed_cell] == 1 and grown.sum() == 1   # the seed, unchanged, and alive
+    normal = train.Trainer(body, train.TrainConfig.tiny(last_layer_init="normal"), seed=0)
+    assert normal.model.weights[-1].abs().sum() > 0
+
+
+def test_training_seeds_the_pool_on_the_body_when_the_centre_is_empty(body, tmp_path):
+    off = np.zeros((5, 5, 5), np.uint8)
+    off[0:2, 0, 0:3] = [[1, 3, 4], [2, 2, 1]]
+    s = train.train(off, tmp_path / "r", train.TrainConfig.tiny(steps=2), seed=0)
+    assert s["seed_cell"] == [1, 0, 2]      # the filled cell nearest the centre (2, 2, 2)
+    model, payload = load_model(tmp_path / "r" / "model.pt")
+    assert payload["seed_cell"] == (1, 0, 2)
+    rec = json.loads((tmp_path / "r" / "config.json").read_text())
+    assert rec["seed_cell"] == [1, 0, 2] and rec["config"]["seed_placement"] == "nearest"
+    c = train.train(off, tmp_path / "c", train.TrainConfig.tiny(steps=2, seed_placement="centre"), seed=0)
+    assert c["seed_cell"] == [2, 2, 2]
+
+
+def _killer(monkeypatch, attempts):
+    """Make the first ``attempts`` initialisations of every Trainer kill every cell at once."""
+    original = train.Trainer._initialise
+
+    def init(self, attempt):
+        original(self, attempt)
+        if attempt < attempts:
+            with torch.no_grad():
+                self.model.biases[0].fill_(1.0)
+                self.model.weights[-1].zero_()
+                self.model.weights[-1][self.config.nca.alive] = -50.0   # alive falls far below 0.1
+    monkeypatch.setattr(train.Trainer, "_initialise", init)
+
+
+def test_a_dead_pool_restarts_from_a_fresh_deterministic_initialisation(body, tmp_path, monkeypatch):
+    _killer(monkeypatch, attempts=1)
+    cfg = train.TrainConfig.tiny(steps=60, dead_patience=3, nca=train.NCAConfig(update_widths=(16, 16), fire_rate=1.0))
+    s = train.train(body, tmp_path / "a", cfg, seed=5)
+    assert s["ok"] and s["attempt"] == 1 and len(s["restarts"]) == 1
+    r = s["restarts"][0]
+    assert r["attempt"] == 1 and r["seed"] == train.attempt_seed(5, 1) != 5 and 3 <= r["at_step"] < 60
+    log = pd.read_csv(tmp_path / "a" / "loss.csv")
+    assert log["step"].tolist() == list(range(1, 61))
+    assert set(log["attempt"]) == {0, 1} and (log.loc[log["attempt"] == 0, "alive_states"].iloc[-3:] == 0).all()
+    assert (log.loc[log["attempt"] == 1, "alive_states"] > 0).all()
+    assert (tmp_path / "a" / "model.pt").exists()
+    # the same run, interrupted after step 8 and resumed, is the same run
+    train.train(body, tmp_path / "b", train.TrainConfig(**{**cfg.__dict__, "steps": 8, "checkpoint_every": 4}), seed=5)
+    s2 = train.train(body, tmp_path / "b", train.TrainConfig(**{**cfg.__dict__, "checkpoint_every": 4}), seed=5)
+    assert s2["restarts"] == s["restarts"]
+    assert np.array_equal(pd.read_csv(tmp_path / "b" / "loss.csv")["loss"].to_numpy(), log["loss"].to_numpy())
+    assert train.attempt_seed(5, 2) == train.attempt_seed(5, 2) != train.attempt_seed(6, 2)
+
+
+def test_a_pool_that_dies_in_every_attempt_fails_without_a_model(body, tmp_path, monkeypatch):
+    _killer(monkeypatch, attempts=99)
+    out = tmp_path / "r"
+    out.mkdir()
+    (out / "model.pt").write_bytes(b"stale")
+    cfg = train.TrainConfig.tiny(steps=200, dead_patience=2, max_restarts=2,
+                                 nca=train.NCAConfig(update_widths=(16, 16), fire_rate=1.0))
+    with pytest.raises(train.TrainingFailed, match="dead for 2 steps in each of 3 initialisations") as e:
+        train.train(body, out, cfg, seed=0)
+    assert e.value.summary["stop"] == "pool_died" and not e.value.summary["ok"]
+    assert not (out / "model.pt").exists()
+    saved = json.loads((out / "summary.json").read_text())
+    assert saved["stop"] == "pool_died" and len(saved["restarts"]) == 2 and saved["steps"] < 20
+    # the CLI says so in one line and exits with status 1
+    np.save(tmp_path / "body.npy", body)
+    argv = ["train-regen", str(tmp_path / "body.npy"), "--out", str(tmp_path / "cli"), "--tiny", "--quiet",
+            "--dead-patience", "2", "--max-restarts", "1"]
+    assert cli.main(argv) == 1
+
+
+def test_cli_closing_line_names_the_rule(body, tmp_path, capsys):
+    np.save(tmp_path / "body.npy", body)
+    assert cli.main(["train-regen", str(tmp_path / "body.npy"), "--out", str(tmp_path / "a"), "--tiny",
+                     "--quiet", "--steps", "3"]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("softregen train-regen: stopped by the step budget (3 steps)")
+    assert cli.main(["train-regen", str(tmp_path / "body.npy"), "--out", str(tmp_path / "b"), "--tiny",
+                     "--quiet", "--steps", "50", "--stop-similarity", "0.01", "--window", "2"]) == 0
+    out = capsys.readouterr()
+    assert json.loads(out.out)["stop"] == "similarity_threshold" and json.loads(out.out)["steps"] == 2
+    assert "stopped by the similarity rule at step 2" in out.err
+
+
+def test_old_configs_load_with_the_settings_they_ran_with():
+    old = train.TrainConfig().to_dict()
+    for k in ("last_layer_init", "seed_placement", "dead_patience", "max_restarts"):
+        old.pop(k)
+    old.pop("similarity_threshold"), old.pop("threshold_window")
+    cfg = train.TrainConfig.from_dict(old)
+    assert (cfg.last_layer_init, cfg.seed_placement, cfg.max_restarts) == ("normal", "centre", 0)
+    assert train.TrainConfig().similarity_threshold == 0.999 and train.TrainConfig().threshold_window == 200
+
+
+def test_regrow_warns_when_a_model_grows_nothing(body, tmp_path, capsys):
+    from softregen.nca import save_model
+
+    model = NCA(train.NCAConfig(fire_rate=1.0), seed=0)
+    with torch.no_grad():
+        model.biases[0].fill_(1.0)
+        model.weights[-1].zero_()
+        model.weights[-1][5] = -50.0
+    save_model(model, tmp_path / "dead.pt", target=body, seed=0, steps=0)
+    assert cli.main(["regrow", str(tmp_path / "dead.pt"), "--damage", "left", "--steps", "3", "--json"]) == 0
+    out = capsys.readouterr()
+    assert json.loads(out.out)["grows_nothing"] is True and "grows nothing from its seed" in out.err
+    assert cli.main(["regrow", str(tmp_path / "dead.pt"), "--damage", "all", "--trials", "2", "--steps", "2",
+                     "--grow-steps", "3", "--stability-steps", "4", "--json"]) == 0
+    out = capsys.readouterr()
+    assert json.loads(out.out)["grows_nothing"] is True and "all 2 trials" in out.err
