@@ -240,14 +240,16 @@ def _add_train_regen(sub):
     p = sub.add_parser("train-regen", help="train a regeneration NCA on a target body (Algorithm 1)")
     p.add_argument("target", metavar="TARGET", help=".vxa/.npy morphology (up to 9x9x9) or FILE.json#ROBOT_ID")
     p.add_argument("--out", required=True, metavar="DIR", help="run folder (resumes if it holds a checkpoint)")
-    p.add_argument("--steps", type=int, default=20000, help="maximum training steps (default 20000)")
+    p.add_argument("--steps", type=int, default=20000,
+                   help="step budget, restarts included (default 20000, the paper's)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--loss-threshold", type=float, default=0.0,
                    help="stop once the mean loss of the last --window steps is below this (default: never)")
-    p.add_argument("--stop-similarity", type=float, default=0.0, metavar="S",
+    p.add_argument("--stop-similarity", type=float, default=0.999, metavar="S",
                    help="stop once the mean similarity of the training batches (argmax type == target) over "
-                        "the last --window steps reaches S, e.g. 0.999 (default: never)")
-    p.add_argument("--window", type=int, default=100, help="steps averaged for --loss-threshold / --stop-similarity")
+                        "the last --window steps reaches S (default 0.999; 0: run the whole --steps, as the paper)")
+    p.add_argument("--window", type=int, default=200,
+                   help="steps averaged for --loss-threshold / --stop-similarity (default 200)")
     p.add_argument("--lr", type=float, default=None,
                    help="Adam learning rate (default 2e-3; the authors' release used 2e-4)")
     p.add_argument("--alive-weight", type=float, default=None,
@@ -257,6 +259,16 @@ def _add_train_regen(sub):
                    help="weight of the penalty on state values beyond +-5 (keeps long runs from blowing up)")
     p.add_argument("--grad-norm", action=argparse.BooleanOptionalAction, default=None,
                    help="normalise each parameter's gradient to unit norm before Adam (default on)")
+    p.add_argument("--last-layer-init", choices=("zero", "normal"), default=None,
+                   help="the update's last layer starts at zero (default: the first steps keep the seed "
+                        "alive) or N(0, 0.1) like the others (the authors'; pools can die at once)")
+    p.add_argument("--seed-placement", choices=("nearest", "centre"), default=None,
+                   help="seed cell: the grid centre if the target fills it, else the nearest filled cell "
+                        "(nearest, default), or always the centre (the paper)")
+    p.add_argument("--max-restarts", type=int, default=None,
+                   help="fresh initialisations after a dead pool before the run fails (default 3)")
+    p.add_argument("--dead-patience", type=int, default=None,
+                   help="steps with every pool state dead before a restart (default 20; 0: never restart)")
     p.add_argument("--iou", choices=("argmax", "soft"), default="argmax", help="IoU loss term")
     p.add_argument("--arch", choices=("released", "paper-text"), default="released",
                    help="released: depthwise perception, 32-32; paper-text: full perception, 64-64")
@@ -264,7 +276,8 @@ def _add_train_regen(sub):
     p.add_argument("--threads", type=int, default=1, help="torch threads")
     p.add_argument("--checkpoint-every", type=int, default=250, help="training steps between checkpoints")
     p.add_argument("--tiny", action="store_true", help="toy settings (tests, SCALE=tiny notebooks)")
-    p.add_argument("--progress", action="store_true", help="show a progress bar")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--progress", action="store_true", help=argparse.SUPPRESS)  # the bar is on by default now
     p.set_defaults(func=_cmd_train_regen)
 
 
@@ -280,7 +293,9 @@ def _cmd_train_regen(args):
               similarity_threshold=args.stop_similarity, iou=args.iou, threads=args.threads,
               checkpoint_every=args.checkpoint_every)
     for key, value in (("lr", args.lr), ("alive_weight", args.alive_weight), ("grad_norm", args.grad_norm),
-                       ("overflow_weight", args.overflow_weight)):
+                       ("overflow_weight", args.overflow_weight), ("last_layer_init", args.last_layer_init),
+                       ("seed_placement", args.seed_placement), ("max_restarts", args.max_restarts),
+                       ("dead_patience", args.dead_patience)):
         if value is not None:
             kw[key] = value
     try:
@@ -289,11 +304,16 @@ def _cmd_train_regen(args):
         else:
             cfg = train.TrainConfig.paper(nca=nca_cfg, **kw)
         summary = train.train(m, args.out, cfg, seed=args.seed, target_name=str(args.target),
-                              progress=args.progress)
+                              progress=not args.quiet)
+    except train.TrainingFailed as e:
+        print(json.dumps(e.summary))
+        print(f"softregen train-regen: {e}", file=sys.stderr)
+        return 1
     except ValueError as e:
         raise UserError(str(e)) from None
     print(json.dumps(summary))
-    return 0
+    print(f"softregen train-regen: {train.closing_line(summary, cfg)}", file=sys.stderr)
+    return 1 if summary["stop"] == "interrupted" else 0
 
 
 def _add_regrow(sub):
@@ -335,10 +355,13 @@ def _cmd_regrow(args):
     if args.damage == "all":
         return _regrow_all(args, model, payload)
     res = train.regrow_once(model, payload["target"], args.damage, grow_steps=args.grow_steps,
-                            regrow_steps=args.steps, seed=args.seed)
+                            regrow_steps=args.steps, seed=args.seed, cell=payload["seed_cell"])
     row = {"model": args.model, "damage": args.damage, "grow_steps": args.grow_steps,
            "regrow_steps": args.steps, "seed": args.seed, "similarity_grown": res["similarity_grown"],
-           "similarity_damaged": res["similarity_damaged"], "similarity": res["similarity"]}
+           "similarity_damaged": res["similarity_damaged"], "similarity": res["similarity"],
+           "grows_nothing": not res["grown"].any()}
+    if row["grows_nothing"]:
+        _warn_grows_nothing(args, 1)
     if args.locomotion:
         if not metrics.sim_available():
             raise UserError("--locomotion needs the simulator (softregen.sim), which is not available")
@@ -355,6 +378,12 @@ def _cmd_regrow(args):
     return 0
 
 
+def _warn_grows_nothing(args, trials):
+    print(f"softregen regrow: warning: {args.model} grows nothing from its seed in {args.grow_steps} steps"
+          f"{'' if trials == 1 else f' (all {trials} trials)'}: a dead model; its similarities are the "
+          f"empty grid's", file=sys.stderr)
+
+
 def _regrow_all(args, model, payload):
     import numpy as np
 
@@ -363,8 +392,13 @@ def _regrow_all(args, model, payload):
     if args.trials < 1:
         raise UserError("--trials must be >= 1")
     res = train.evaluate(model, payload["target"], trials=args.trials, grow_steps=args.grow_steps,
-                         regrow_steps=args.steps, stability_steps=args.stability_steps, seed=args.seed)
-    summary = {"growth_final": float(np.mean(res["growth"]["final"]))}
+                         regrow_steps=args.steps, stability_steps=args.stability_steps, seed=args.seed,
+                         cell=payload["seed_cell"])
+    grows_nothing = not any(res["growth"]["voxels"])
+    res["grows_nothing"] = grows_nothing
+    if grows_nothing:
+        _warn_grows_nothing(args, args.trials)
+    summary = {"growth_final": float(np.mean(res["growth"]["final"])), "grows_nothing": grows_nothing}
     for kind, v in res["damage"].items():
         summary[kind] = float(np.mean(v["final"]))
     if "stability" in res:
@@ -514,10 +548,159 @@ def _cmd_simulate(args):
     return 0
 
 
+# --- view (an interactive 3D view in one HTML file) ------------------------------------------
+
+def _add_view(sub):
+    p = sub.add_parser(
+        "view", help="write an interactive 3D view of a robot: one HTML file, any browser, offline",
+        description="Write one self-contained HTML file (plotly.js embedded: no network needed) showing a "
+                    "robot as cubes in the paper's colours, to turn around and zoom: a body at rest, its "
+                    "simulated gait (--simulate, or a trajectory .npz of `softregen grow --trajectory`), or a "
+                    "trained regeneration NCA growing from its seed and regrowing after --damage. Animations "
+                    "have play/pause and a time slider; FILE.html#autoplay plays at once.")
+    p.add_argument("robot", metavar="ROBOT",
+                   help=".vxa/.npy morphology, FILE.json#ROBOT_ID, a trajectory .npz, or a model.pt of train-regen")
+    p.add_argument("--out", required=True, metavar="HTML", help="the HTML file to write")
+    p.add_argument("--simulate", action="store_true", help="simulate the body (softregen.sim) and animate its gait")
+    p.add_argument("--preset", choices=["auto", "paper-3d", "paper-2d"], default="auto",
+                   help="with --simulate: paper settings; auto: paper-2d for (1, Y, X) sheets, paper-3d otherwise")
+    p.add_argument("--sim-time", type=float, default=None, help="with --simulate: override the simulated time (s)")
+    p.add_argument("--record-every", type=int, default=50,
+                   help="with --simulate: simulator steps between recorded frames (default 50)")
+    p.add_argument("--max-frames", type=int, default=150,
+                   help="animation frames at most; recorded frames are thinned evenly in time (default 150)")
+    p.add_argument("--damage", default=None, choices=("left", "right", "top", "bottom", "front", "back", "sphere"),
+                   help="with a MODEL.pt: cut the grown body and show its regrowth (default: growth only)")
+    p.add_argument("--grow-steps", type=int, default=60, help="with a MODEL.pt: growth steps from the seed (default 60)")
+    p.add_argument("--steps", type=int, default=200, help="with --damage: regrowth steps after it (default 200)")
+    p.add_argument("--every", type=int, default=None,
+                   help="with a MODEL.pt: NCA steps between frames (default: about 60 frames in all)")
+    p.add_argument("--seed", type=int, default=0, help="with a MODEL.pt: seed of the growth (as softregen regrow)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_view)
+
+
+def _stages(names, quiet: bool):
+    """A progress bar over named stages (on stderr, so stdout stays clean)."""
+    from tqdm.auto import tqdm
+
+    return tqdm(total=len(names), disable=quiet, unit="stage", file=sys.stderr, leave=False,
+                bar_format="{desc}{n}/{total} stages [{elapsed}]")
+
+
+def _cmd_view(args):
+    import time
+
+    import numpy as np
+
+    out = Path(args.out)
+    if out.suffix.lower() not in (".html", ".htm"):
+        raise UserError(f"--out {out}: the view is an HTML file; name it *.html")
+    if args.max_frames < 2:
+        raise UserError(f"--max-frames must be >= 2, got {args.max_frames}")
+    if args.record_every < 1:
+        raise UserError(f"--record-every must be >= 1, got {args.record_every}")
+    if args.every is not None and args.every < 1:
+        raise UserError(f"--every must be >= 1, got {args.every}")
+    if args.grow_steps < 0 or args.steps < 0:
+        raise UserError("--steps and --grow-steps must be >= 0")
+    src = args.robot
+    kind = "model" if src.endswith(".pt") else "trajectory" if src.endswith(".npz") else "body"
+    if args.damage and kind != "model":
+        raise UserError(f"--damage needs a model.pt written by train-regen, not {src}")
+    if args.simulate and kind != "body":
+        raise UserError(f"--simulate takes a body (.vxa, .npy, FILE.json#ID), not {src}"
+                        + (" (a trajectory is already simulated: leave --simulate out)" if kind == "trajectory" else ""))
+    t0 = time.perf_counter()
+    from . import view
+
+    note = ""
+    if kind == "model":
+        import torch
+
+        from .nca import load_model
+
+        torch.set_num_threads(1)  # a 9x9x9 grid: one thread is fastest
+        bar = _stages(["grow", "draw", "write"], args.quiet)
+        bar.set_description("grow")
+        try:
+            model, payload = load_model(src)
+        except ValueError as e:
+            raise UserError(str(e)) from None
+        if "target" not in payload:
+            raise UserError(f"{src} holds no target morphology (not written by train-regen?)")
+        states, labels, ticks = view.regrowth_history(
+            model, payload["target"], args.damage, grow_steps=args.grow_steps, regrow_steps=args.steps,
+            seed=args.seed, every=args.every)
+        bar.update(); bar.set_description("draw")
+        name = str(payload.get("target_name") or Path(src).parent.name).split("#")[-1]
+        fig = view.regrowth_figure(states, labels, ticks=ticks,
+                                   title=name + (f", {args.damage} damage" if args.damage else ""))
+        frames = len(states)
+        note = labels[-1]
+    else:
+        from . import morphology
+
+        if kind == "trajectory":
+            bar = _stages(["load", "draw", "write"], args.quiet)
+            bar.set_description("load")
+            try:
+                tr = view.load_trajectory(src)
+            except ValueError as e:
+                raise UserError(str(e)) from None
+            body = morphology.validate(tr["morphology"], name=src)
+        else:
+            body = morphology.load(src)
+            bar = _stages(["simulate", "draw", "write"] if args.simulate else ["draw", "write"], args.quiet)
+        if not body.any():
+            raise UserError(f"{src}: the body has no voxels, nothing to show")
+        if args.simulate:
+            from .sim import SimConfig, simulate
+
+            bar.set_description("simulate")
+            preset = args.preset if args.preset != "auto" else ("paper-2d" if body.shape[0] == 1 else "paper-3d")
+            overrides = {"record_every": args.record_every}
+            if args.sim_time is not None:
+                overrides["sim_time"] = args.sim_time
+            try:
+                config = SimConfig.preset(preset, **overrides)
+            except ValueError as e:
+                raise UserError(str(e)) from None
+            res = simulate([body], config)
+            tr = {"t": res.trajectory[0]["t"], "pos": res.trajectory[0]["pos"], "morphology": body,
+                  "settle_time": config.settle_time, "distance": float(res.distance[0])}
+            if res.diverged[0]:
+                print(f"softregen view: warning: the simulation of {src} diverged", file=sys.stderr)
+        if kind == "trajectory" or args.simulate:
+            bar.update(); bar.set_description("draw")
+            name = src.split("#")[-1] if "#" in src else Path(src).stem
+            if name == "best_trajectory":
+                name = Path(src).parent.name
+            try:
+                fig = view.locomotion_figure(body, tr["pos"], tr["t"], settle_time=tr["settle_time"],
+                                             max_frames=args.max_frames, title=name)
+            except ValueError as e:
+                raise UserError(f"{src}: {e}") from None
+            frames = len(fig.frames)
+            d = view.travelled(tr["t"], tr["pos"], tr["settle_time"])[-1]
+            note = f"distance {d:.2f} voxel lengths"
+        else:
+            bar.set_description("draw")
+            fig = view.body_figure(body, title=src.split("#")[-1] if "#" in src else Path(src).name)
+            frames = 0
+            note = f"{morphology.num_voxels(body)} voxels"
+    bar.update(); bar.set_description("write")
+    view.write_html(fig, out)
+    bar.update(); bar.close()
+    secs = time.perf_counter() - t0
+    print(f"{out}: {out.stat().st_size / 1e6:.1f} MB, {frames} frames, {note} ({secs:.1f} s)")
+    return 0
+
+
 # --- registry -----------------------------------------------------------------------------
 
 SUBCOMMANDS = [_add_info, _add_convert, _add_simulate, _add_evolve, _add_grow, _add_train_regen, _add_regrow,
-               _add_regen_evolve]
+               _add_regen_evolve, _add_view]
 
 
 def build_parser() -> argparse.ArgumentParser:
