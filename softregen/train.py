@@ -29,6 +29,15 @@ data/MANIFEST.md):
 - ``lr`` 2e-3: the learning rate of Sudhakaran et al.'s regenerating 3D configurations and of
   Mordvintsev et al.; 2e-4 (the authors' release) also trains, about five times slower per step.
 
+Two more settings keep the pool from dying at the start (issue 11): the update network's last
+layer starts at zero (``last_layer_init``; Mordvintsev et al.), so that the first unrolled steps
+cannot push the seed's alive value below the threshold, and the seed goes on the target's
+filled cell nearest the grid centre when the centre is empty (``seed_placement``). What remains
+is guarded: after ``dead_patience`` steps with every pool state dead the run restarts from a
+fresh initialisation drawn from its seed (``attempt_seed``), and after ``max_restarts`` it fails
+(``TrainingFailed``: no model.pt). By default a run stops once the training batches' mean
+similarity over 200 steps reaches 0.999, within the paper's 20,000-step budget.
+
 The IoU term of the authors' code is ``1 - IoU`` of the non-empty cells taken from an argmax
 and carries no gradient (it only shifts the loss used to rank pool members); ``iou="soft"``
 uses a differentiable IoU of the predicted non-empty probability instead.
