@@ -39,16 +39,22 @@ build/notebooks/%.ipynb: notebooks/%.py $(LIB) tools/run_notebook.py $(STAMP)
 
 # --- data each notebook reads (add a line per notebook) ----------------------------------
 build/notebooks/fig_cell_types.ipynb: data/morphologies/walker.vxa
-REGEN_EVOLVED := $(foreach b,walker-047 legged-025 legged-038,data/regen_evolved/$(b)/result.npz)
+# Which bodies stand for the paper's Biped, Tripod and Multiped (softregen.paper.regen_targets).
+TARGETS_JSON := $(wildcard data/morphologies/targets.json)
+REGEN_EVOLVED := $(wildcard data/regen_evolved/*/result.npz) $(TARGETS_JSON)
 build/notebooks/fig_evolved_regeneration.ipynb: $(REGEN_EVOLVED)
-build/notebooks/table_evolved_regeneration.ipynb: $(REGEN_EVOLVED) $(REGEN_EVOLVED:result.npz=locomotion.json)
+build/notebooks/table_evolved_regeneration.ipynb: $(REGEN_EVOLVED) $(wildcard data/regen_evolved/*/locomotion.json)
+build/notebooks/fig_locomotion_recovery.ipynb: $(REGEN_EVOLVED) $(wildcard data/regen_evolved/*/locomotion.json data/regen/*/eval.json)
+build/notebooks/table_paper_comparison.ipynb: $(REGEN_EVOLVED) $(wildcard data/evolution/*/generations.csv \
+  data/evolution/*/provenance.json data/regen_evolved/*/locomotion.json data/regen_evolved/*/provenance.json \
+  data/regen/*/summary.json data/regen/*/eval.json)
 build/notebooks/fig_evolution_2d.ipynb: $(wildcard data/evolution/*2d_*/generations.csv data/evolution/*2d_*/best_trajectory.npz)
 build/notebooks/fig_evolution_3d.ipynb: $(wildcard data/evolution/3d_*/generations.csv data/evolution/3d_*/best_trajectory.npz)
-build/notebooks/fig_training_curves.ipynb: $(wildcard data/regen/*/loss.csv data/regen/*/summary.json)
-build/notebooks/fig_growth_nca.ipynb: $(wildcard data/regen/*/eval.json data/regen/*/model.pt)
-build/notebooks/fig_regeneration.ipynb: $(wildcard data/regen/*/eval.json data/regen/*/model.pt)
-build/notebooks/table_similarity.ipynb: $(wildcard data/regen/*/eval.json)
-build/notebooks/table_locomotion_recovery.ipynb: $(wildcard data/regen/*/eval.json)
+build/notebooks/fig_training_curves.ipynb: $(wildcard data/regen/*/loss.csv data/regen/*/summary.json) $(TARGETS_JSON)
+build/notebooks/fig_growth_nca.ipynb: $(wildcard data/regen/*/eval.json data/regen/*/model.pt) $(TARGETS_JSON)
+build/notebooks/fig_regeneration.ipynb: $(wildcard data/regen/*/eval.json data/regen/*/model.pt) $(TARGETS_JSON)
+build/notebooks/table_similarity.ipynb: $(wildcard data/regen/*/eval.json) $(TARGETS_JSON)
+build/notebooks/table_locomotion_recovery.ipynb: $(wildcard data/regen/*/eval.json) $(TARGETS_JSON)
 build/notebooks/fig_sim_fidelity.ipynb: $(wildcard data/sim_fidelity/*.json)
 
 test: $(STAMP)

@@ -31,30 +31,24 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from softregen import evolve, render
+from softregen import render
 
 REBUILD = "make -f data.mk evolution-2d"
 LONG_RUNS = ("2d_ff_p300_g500_s0", "demo_2d_ff_p50_g30_s0")  # for (a) and (c), first finished one
 NETWORKS = {"ff": "feed forward", "lstm": "recurrent (LSTM)"}
 COLOURS = {"ff": "tab:blue", "lstm": "tab:red"}
 
+# paper.load_evolution keeps only finished runs (a run still going would cut every curve short).
 if SCALE == "tiny":
-    run_paths = paper.toy_evolution_runs("fig_evolution_2d", 2, NETWORKS,
-                                         population=6, generations=3, sim_time=0.03, settle_time=0.02)
-    root = run_paths[0].parent
-    demo_path = run_paths[0]  # 2d_ff_s0
+    runs = paper.load_evolution(2, SCALE, name="fig_evolution_2d", networks=NETWORKS,
+                                population=6, generations=3, sim_time=0.03, settle_time=0.02)
+    root = runs[0].path.parent
+    demo = runs[0]  # 2d_ff_s0
 else:
     root = paper.data_dir() / "evolution"
     finished = [root / n for n in LONG_RUNS if (root / n / "best_trajectory.npz").exists()]
-    demo_path = finished[0] if finished else paper.require(root / LONG_RUNS[-1] / "generations.csv", REBUILD).parent
-    run_paths = sorted(p.parent for p in root.glob("2d_*_s*/generations.csv") if p.parent.name not in LONG_RUNS)
-    if not run_paths:
-        raise paper.CacheError(f"no 2D evolution runs under {root}; rebuild them with: {REBUILD}")
-
-runs = [evolve.load_run(p) for p in run_paths]
-# Only finished runs enter the figure (a run still going would cut every curve short).
-runs = [r for r in runs if len(r.generations) == r.config.generations] or runs
-demo = evolve.load_run(demo_path)
+    demo = paper.load_evolution_run(finished[0] if finished else root / LONG_RUNS[-1])
+    runs = paper.load_evolution(2, SCALE, exclude=LONG_RUNS)
 pd.DataFrame([{"run": r.path.name, "network": r.config.network, "seed": r.seed,
                "population": r.config.population, "generations done": len(r.generations),
                "of": r.config.generations, "best fitness": r.generations["best_so_far"].iloc[-1]}
@@ -120,21 +114,13 @@ pd.DataFrame([{"run": demo.path.name, "random best": random_best, "random median
 # width plus three voxels on top of its real displacement.
 
 # %%
-with_traj = [r for r in runs if (r.path / "best_trajectory.npz").exists()][:5]
+with_traj = [r for r in runs if r.has_trajectory][:5]
 if not with_traj:
     raise paper.CacheError(f"no best_trajectory.npz under {root}; rebuild them with: {REBUILD}")
 fig, axes = plt.subplots(len(with_traj), 1, figsize=(7, 1.9 * len(with_traj)), squeeze=False)
 for ax, r in zip(axes[:, 0], with_traj):
-    with np.load(r.path / "best_trajectory.npz") as z:
-        t_, pos, mat, dist = z["t"], z["pos"], z["material"], float(z["distance"])
-        settle = float(z["settle_time"])
-    if len(mat) == 0:
-        ax.text(0.5, 0.5, f"{r.path.name}: empty body", ha="center", va="center", transform=ax.transAxes)
-        ax.set_axis_off()
-        continue
-    frames = np.linspace(np.searchsorted(t_, settle), len(t_) - 1, 5).astype(int)
-    render.locomotion_snapshots(ax, pos, mat, frames=frames, view="top", spacing=np.ptp(pos[0, :, 0]) + 3,
-                                title=f"{r.path.name}: distance {dist:.2f} voxel lengths in "
-                                      f"{t_[-1] - settle:.2f} s (frames spaced apart)")
+    tr = r.trajectory()
+    tr.draw(ax, view="top", size=18, title=f"{r.name}: distance {tr.distance:.2f} voxel lengths in "
+                                           f"{tr.t[-1] - tr.settle_time:.2f} s (frames spaced apart)")
 fig.tight_layout()
 paper.save_figure(fig, "fig3d_locomotion_2d")

@@ -38,21 +38,17 @@ LONG_RUNS = ("3d_ff_p100_g300_s0",)  # at the paper's scale, kept out of (b)
 NETWORKS = {"ff": "feed forward", "lstm": "recurrent (LSTM)"}
 COLOURS = {"ff": "tab:blue", "lstm": "tab:red"}
 
+# paper.load_evolution keeps only finished runs (a run still going would cut every curve short).
 if SCALE == "tiny":
-    run_paths = paper.toy_evolution_runs("fig_evolution_3d", 3, NETWORKS,
-                                         population=4, generations=2, sim_time=0.01, settle_time=0.005)
-    root = run_paths[0].parent
+    runs = paper.load_evolution(3, SCALE, name="fig_evolution_3d", networks=NETWORKS,
+                                population=4, generations=2, sim_time=0.01, settle_time=0.005)
+    root = runs[0].path.parent
     long_runs = []
 else:
     root = paper.data_dir() / "evolution"
-    run_paths = sorted(p.parent for p in root.glob("3d_*_s*/generations.csv") if p.parent.name not in LONG_RUNS)
-    long_runs = [evolve.load_run(root / n) for n in LONG_RUNS if (root / n / "best_trajectory.npz").exists()]
-    if not run_paths:
-        raise paper.CacheError(f"no 3D evolution runs under {root}; rebuild them with: {REBUILD}")
-
-runs = [evolve.load_run(p) for p in run_paths]
-# Only finished runs enter the figure (a run still going would cut every curve short).
-runs = [r for r in runs if len(r.generations) == r.config.generations] or runs
+    runs = paper.load_evolution(3, SCALE, exclude=LONG_RUNS)
+    long_runs = [paper.load_evolution_run(root / n) for n in LONG_RUNS if (root / n / "best_trajectory.npz").exists()]
+run_paths = [r.path for r in runs]
 pd.DataFrame([{"run": r.path.name, "network": r.config.network, "seed": r.seed,
                "population": r.config.population, "generations done": len(r.generations),
                "of": r.config.generations, "best fitness": r.generations["best_so_far"].iloc[-1],
@@ -98,24 +94,17 @@ summary
 # real displacement), from `softregen grow RUN --trajectory`.
 
 # %%
-shown = [r for r in long_runs + runs if (r.path / "best_trajectory.npz").exists()][:5]
+shown = [r for r in long_runs + runs if r.has_trajectory][:5]
 if not shown:
     raise paper.CacheError(f"no best_trajectory.npz under {root}; rebuild them with: {REBUILD}")
 fig = plt.figure(figsize=(11, 2.3 * len(shown)))
 for i, r in enumerate(shown):
-    with np.load(r.path / "best_trajectory.npz") as z:
-        t_, pos, mat, dist = z["t"], z["pos"], z["material"], float(z["distance"])
-        settle, body = float(z["settle_time"]), z["morphology"]
+    tr = r.trajectory()
     ax = fig.add_subplot(len(shown), 3, 3 * i + 1, projection="3d")
-    render.voxels(ax, body, title=r.path.name)
+    render.voxels(ax, tr.morphology, title=r.name)
     ax = fig.add_subplot(len(shown), 3, (3 * i + 2, 3 * i + 3))
-    if len(mat) == 0:  # evolution settled on the empty body (fitness 0 beats a negative one)
-        ax.text(0.5, 0.5, "empty body: fitness 0", ha="center", va="center", transform=ax.transAxes)
-        ax.set_axis_off()
-        continue
-    frames = np.linspace(np.searchsorted(t_, settle), len(t_) - 1, 5).astype(int)
-    render.locomotion_snapshots(ax, pos, mat, frames=frames, view="side", spacing=np.ptp(pos[0, :, 0]) + 3,
-                                size=8, title=f"distance {dist:.2f} voxel lengths, {len(mat)} voxels")
+    # An empty body is drawn as a note: evolution settled on it (fitness 0 beats a negative one).
+    tr.draw(ax, view="side", size=8, title=f"distance {tr.distance:.2f} voxel lengths, {len(tr.material)} voxels")
 fig.tight_layout()
 paper.save_figure(fig, "fig4c_robots_3d")
 

@@ -12,7 +12,9 @@
 # For each body: the original, the body with its left side removed, and the body the evolved
 # regeneration NCA regrew in 10 steps (top rows); the development of the regrowth step by
 # step; and the GA's fitness (matched cells of the 9x9x9 grid) over generations. Cached runs
-# are `data/regen_evolved/<body>/` (`softregen regen-evolve`); at `SCALE=tiny` a toy run.
+# are `data/regen_evolved/<body>/` (`softregen regen-evolve`) for the bodies
+# `softregen.paper.regen_targets` matches to the paper's Biped, Tripod and Multiped; at
+# `SCALE=tiny` a toy run.
 
 # %% tags=["parameters"]
 from softregen import paper
@@ -23,20 +25,10 @@ SCALE = paper.scale()
 import matplotlib.pyplot as plt
 import numpy as np
 
-from softregen import cli, growth, regen_evolve, render
+from softregen import growth, render
 
-BODIES = ("walker-047", "legged-025", "legged-038")
-
-if SCALE == "tiny":
-    folder = paper.scratch_dir("regen_evolved_tiny") / "toy"
-    cli.main(["regen-evolve", "data/morphologies/walker.vxa", "--tiny", "--quiet", "--out", str(folder)])
-    runs = {"toy": folder}
-else:
-    runs = {b: paper.data_dir() / "regen_evolved" / b for b in BODIES}
-results = {}
-for name, d in runs.items():
-    paper.require(d / "result.npz", f"make -f data.mk data/regen_evolved/{name}/locomotion.json")
-    results[name] = regen_evolve.load_result(d)
+runs = paper.load_evolved_regen(SCALE, locomotion=False)  # name -> paper.EvolvedRegenRun
+results = {name: r.result for name, r in runs.items()}
 
 # %% [markdown]
 # ## Original, damaged, regrown, and the regrowth over its 10 steps
@@ -45,11 +37,12 @@ for name, d in runs.items():
 steps_shown = (0, 2, 4, 6, 8, 10)
 fig = plt.figure(figsize=(2.0 * (3 + len(steps_shown)), 2.3 * len(results)))
 for row, (name, res) in enumerate(results.items()):
-    cfg = regen_evolve.RegenEvolutionConfig.from_dict(res["config"]["config"])
-    dev = growth.grow(res["genome"][None], cfg.growth_config(), history=True,
-                      start=(res["start_types"], res["start_alpha"]))
-    panels = [(res["target"], f"{name}\noriginal"), (res["start_types"], "damaged (left)"),
-              (res["regrown"], f"regrown {100 * float(res['best_matches']) / int(res['grid_cells']):.1f} %")]
+    r = runs[name]
+    dev = growth.grow(res["genome"][None], r.config.growth_config(), history=True,
+                      start=(r.damaged, res["start_alpha"]))
+    stands = f" ({r.paper})" if r.paper else ""
+    panels = [(r.target, f"{name}{stands}\noriginal"), (r.damaged, "damaged (left)"),
+              (r.regrown, f"regrown {100 * r.similarity:.1f} %")]
     panels += [(dev.types[0, s], f"step {s}") for s in steps_shown]
     for col, (m, title) in enumerate(panels):
         ax = fig.add_subplot(len(results), len(panels), row * len(panels) + col + 1, projection="3d")

@@ -31,9 +31,9 @@ from softregen.nca import seed_state, types
 
 torch.set_num_threads(1)  # the grids are tiny: one thread is fastest, and far faster on a busy machine
 
-runs = paper.regen_runs(SCALE)
-evals = paper.read_regen(runs, "eval.json")
-models = paper.read_regen(runs, "model.pt")
+runs = paper.load_regen(SCALE)
+evals = {name: r.eval for name, r in runs.items()}
+models = {name: r.model for name, r in runs.items()}
 
 # %%
 for name, (model, payload) in models.items():

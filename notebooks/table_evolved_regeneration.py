@@ -16,6 +16,13 @@
 # original. Cached runs: `data/regen_evolved/<body>/` from `softregen regen-evolve ...
 # --locomotion` (see `data/MANIFEST.md` for their scale). At `SCALE=tiny` a toy run is evolved
 # in seconds and simulated briefly.
+#
+# Each of our cells sits beside the paper's ("(paper)" columns, from `softregen.paper_values`,
+# Table 1 of the paper). Our bodies stand for the paper's Biped, Tripod and Multiped as
+# `softregen.paper.regen_targets` matches them: the evolved targets of
+# `data/morphologies/targets.json` once their runs are cached, until then the Voxelyze reference
+# bodies walker-047, legged-025 and legged-038, by position only (their shapes are not the
+# paper's). Bodies that stand for no paper target are extra rows with empty paper cells.
 
 # %% tags=["parameters"]
 from softregen import paper
@@ -23,38 +30,31 @@ from softregen import paper
 SCALE = paper.scale()
 
 # %%
-import json
-
 import numpy as np
 import pandas as pd
 
-from softregen import cli, regen_evolve
+from softregen import paper_values
 
-BODIES = ("walker-047", "legged-025", "legged-038")  # the differentiable-regeneration targets too
-
-if SCALE == "tiny":
-    folder = paper.scratch_dir("regen_evolved_tiny") / "toy"
-    cli.main(["regen-evolve", "data/morphologies/walker.vxa", "--tiny", "--quiet", "--locomotion",
-              "--out", str(folder)])
-    runs = {"toy": folder}
-else:
-    runs = {b: paper.data_dir() / "regen_evolved" / b for b in BODIES}
+NETWORKS = {"ff": "feed forward", "lstm": "recurrent"}
+runs = paper.load_evolved_regen(SCALE)
 
 rows = []
-for name, d in runs.items():
-    rebuild = f"make -f data.mk data/regen_evolved/{name}/locomotion.json"
-    paper.require(d / "result.npz", rebuild)
-    res = regen_evolve.load_result(d)
-    loc = paper.read_json(d / "locomotion.json", rebuild)
-    cfg = res["config"]["config"]
+for name, r in runs.items():
+    loc, cfg = r.locomotion, r.config
+    pv = lambda q: paper_values.value("table1", r.paper, q, np.nan)  # noqa: E731
     rows.append({
-        "body": name, "network": cfg["network"],
-        "similarity %": 100 * float(res["best_matches"]) / int(res["grid_cells"]),
-        "matched cells": f"{int(res['best_matches'])}/{int(res['grid_cells'])}",
-        "original": loc["original"], "damaged": loc["damaged"],
-        "damaged %": 100 * loc["damaged_ratio"], "regrown": loc["regrown"],
-        "regrown %": 100 * loc["regrown_ratio"],
-        "population x generations": f"{cfg['population']} x {cfg['generations']}",
+        "body": name, "paper target": r.paper or "",
+        "network": NETWORKS[cfg.network], "network (paper)": pv("network") if r.paper else "",
+        "similarity %": 100 * r.similarity, "similarity % (paper)": 100 * pv("similarity"),
+        "matched cells": f"{r.matches}/{r.grid_cells}",
+        "matched (paper)": f"{pv('matched cells'):.0f}/729" if r.paper else "",
+        "original": loc["original"], "original (paper)": pv("original distance"),
+        "damaged": loc["damaged"], "damaged (paper)": pv("damaged distance"),
+        "damaged %": 100 * loc["damaged_ratio"], "damaged % (paper)": 100 * pv("damaged"),
+        "regrown": loc["regrown"], "regrown (paper)": pv("regrown distance"),
+        "regrown %": 100 * loc["regrown_ratio"], "regrown % (paper)": 100 * pv("regrown"),
+        "population x generations": f"{cfg.population} x {len(r.generations)}",
+        "population x generations (paper)": "1000 x 1000",
     })
 table = pd.DataFrame(rows)
 paper.save_table(table, "table_evolved_regeneration", floatfmt=".3g")

@@ -290,6 +290,30 @@ class Trajectory:
                                            spacing=np.ptp(self.pos[0, :, 0]) + 3, size=size, title=title)
 
 
+def simulate_trajectories(bodies, *, record_every: int = 500, **sim_overrides) -> list[Trajectory]:
+    """Simulate 3D bodies in one batch at ``SimConfig.paper_3d()`` (full settle, as the cached
+    locomotion records were made; ``sim_overrides`` change it), recording every
+    ``record_every`` steps. Empty bodies are not simulated (one frame, distance 0)."""
+    from .sim import SimConfig, simulate
+
+    sim_overrides.setdefault("settle_early", False)
+    config = SimConfig.paper_3d(record_every=record_every, **sim_overrides)
+    bodies = [np.asarray(b, np.uint8) for b in bodies]
+    live = [i for i, b in enumerate(bodies) if b.any()]
+    res = simulate([bodies[i] for i in live], config) if live else None
+    out = []
+    for i, b in enumerate(bodies):
+        if i in live:
+            k = live.index(i)
+            tr = res.trajectory[k]
+            out.append(Trajectory(np.asarray(tr["t"]), np.asarray(tr["pos"], np.float32), b[b > 0], b,
+                                  float(res.distance[k]), config.settle_time))
+        else:
+            out.append(Trajectory(np.zeros(1), np.zeros((1, 0, 3), np.float32), np.zeros(0, np.uint8), b,
+                                  0.0, config.settle_time))
+    return out
+
+
 @dataclass(frozen=True)
 class EvolutionRun:
     """A run folder of ``softregen evolve`` (``data/evolution/<run>``: Figs. 3-4), loaded."""

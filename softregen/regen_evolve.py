@@ -16,6 +16,12 @@ with alpha 1 (``start_from_body``).
 
 A run checkpoints atomically every ``checkpoint_every`` generations and, killed and started
 again with the same folder, ends exactly as an uninterrupted run.
+
+Cost: nearly all of a generation is the regrowth, which is batched over the population
+(``growth.grow``) and costs about what growing as many genomes from the seed costs (every
+cell of the 7x7x7 region is alive from the first steps in both); the similarity is one
+vectorised comparison. Elites are not regrown: they keep the fitness the GA carries over
+(bench/regen_evolve_speed.py times this against regrowing everyone).
 """
 
 from __future__ import annotations
@@ -124,20 +130,41 @@ def matches(bodies: np.ndarray, task: RegenTask) -> np.ndarray:
     return border + (flat == task.target.reshape(1, -1)).sum(axis=1)
 
 
+def evaluate(genomes, config: RegenEvolutionConfig, task: RegenTask, known=None) -> np.ndarray:
+    """(P,) float64 matched cells of each genome's regrowth, regrowing only where ``known`` is NaN.
+
+    ``known`` is the GA state's fitness (``ga.tell`` carries the elites' fitness over, NaN
+    for the new children). Regrowth is deterministic and an individual's development does not
+    depend on the others grown beside it, so an elite's fitness is exactly what regrowing it
+    again would give; skipping the elites saves their share of the population (20 % at the
+    paper's settings). ``known=None`` regrows everyone, as runs did before.
+    """
+    genomes = np.asarray(genomes)
+    fit = np.full(len(genomes), np.nan) if known is None else np.array(known, dtype=np.float64)
+    if fit.shape != (len(genomes),):
+        raise ValueError(f"known fitness must have shape ({len(genomes)},), got {fit.shape}")
+    todo = np.flatnonzero(np.isnan(fit))
+    if len(todo):
+        fit[todo] = matches(regrow(genomes[todo], config, task), task)
+    return fit
+
+
 # --- a run ------------------------------------------------------------------------------------
 
 def _checkpoint(out: Path, state: ga.GAState, rows: list, best: np.ndarray, elapsed: float):
+    # Uncompressed: random float32 weights shrink by 7 % at most, and compressing a paper-size
+    # population (32 MB ff, 109 MB lstm) costs 3-9 s, as much as a generation.
     provenance.atomic_write_bytes(out / "checkpoint.npz", _npz(
-        generation=np.int64(state.generation), population=state.population, fitness=state.fitness,
+        compress=False, generation=np.int64(state.generation), population=state.population, fitness=state.fitness,
         parents=state.parents, elite=state.elite, seed=np.int64(state.seed),
         rows=np.array(json.dumps(rows)), best=best, elapsed=np.float64(elapsed)))
 
 
-def _npz(**arrays) -> bytes:
+def _npz(compress: bool = True, **arrays) -> bytes:
     import io
 
     buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
+    (np.savez_compressed if compress else np.savez)(buf, **arrays)
     return buf.getvalue()
 
 
@@ -157,13 +184,15 @@ def _restore(out: Path) -> tuple[ga.GAState, list, np.ndarray, float]:
 
 
 def run(config: RegenEvolutionConfig, task: RegenTask, seed: int, out, *, progress: bool = True,
-        stop_after: int | None = None, target_name: str = "") -> Path:
+        stop_after: int | None = None, target_name: str = "", reevaluate_elites: bool = False) -> Path:
     """Evolve a regeneration NCA for ``task`` in folder ``out`` (or continue one there).
 
     Writes ``config.json`` (config, seed, task), ``generations.csv`` (best, mean, quantiles
     of the matched cells), ``result.npz`` (best genome, its regrown body, the task),
     ``provenance.json``. ``stop_after`` ends the session after that many generations, as a
     kill would. The checkpoint (the whole population) is removed once the run is complete.
+    ``reevaluate_elites`` regrows the elites every generation as well (the results are the
+    same, only slower: see ``evaluate``).
     """
     import pandas as pd
     from tqdm.auto import tqdm
@@ -208,8 +237,7 @@ def run(config: RegenEvolutionConfig, task: RegenTask, seed: int, out, *, progre
     while state.generation < config.generations and (stop_after is None or done < stop_after):
         t0 = time.perf_counter()
         genomes = ga.ask(state)
-        bodies = regrow(genomes, config, task)
-        fit = matches(bodies, task).astype(np.float64)
+        fit = evaluate(genomes, config, task, None if reevaluate_elites else state.fitness)
         b = int(ga.ranking(fit)[0])
         q = np.quantile(fit, [0.25, 0.5, 0.75])
         rows.append({"generation": state.generation, "best": fit[b], "mean": float(fit.mean()),

@@ -210,3 +210,21 @@ def test_cached_evolution_run_and_its_trajectory(monkeypatch):
     assert np.array_equal(traj.morphology, r.best_body)
     assert traj.distance == pytest.approx(float(r.best["distance"][r.best_generation]))
     assert traj.pos.shape[1] == len(traj.material) == int((r.best_body > 0).sum())
+
+
+def test_simulated_trajectories_travel_the_distances_of_the_metrics():
+    from softregen import metrics
+    from softregen.sim import SimConfig
+
+    if not metrics.sim_available():
+        pytest.skip("no simulator")
+    body = train.tiny_body()
+    empty = np.zeros_like(body)
+    short = dict(sim_time=0.02, settle_time=0.01)
+    trs = paper.simulate_trajectories([body, empty, body[:, :, ::-1]], record_every=100, **short)
+    want = metrics.distances([body, empty, body[:, :, ::-1]], SimConfig.paper_3d(settle_early=False, **short))
+    assert [t.distance for t in trs] == pytest.approx(want)
+    assert trs[1].empty and trs[1].distance == 0.0
+    assert trs[0].pos.shape[1:] == (int((body > 0).sum()), 3) and len(trs[0].t) == len(trs[0].pos)
+    assert np.array_equal(trs[0].material, body[body > 0])
+    assert trs[0].frames(3)[0] == np.searchsorted(trs[0].t, 0.01) and trs[0].frames(3)[-1] == len(trs[0].t) - 1

@@ -101,3 +101,41 @@ def test_an_unfinished_run_can_be_cut_short_or_extended_to_the_same_result(body,
     # A finished run is not reopened with another length.
     with pytest.raises(ValueError, match="different regeneration run"):
         regen_evolve.run(long, task, 3, tmp_path / "cut", progress=False)
+
+
+@pytest.mark.parametrize("network", ["ff", "lstm"])
+def test_a_genome_regrows_the_same_body_whatever_is_grown_beside_it(body, network):
+    # What lets a run skip its elites: regrowth is a per-individual computation.
+    cfg = regen_evolve.RegenEvolutionConfig.tiny(network)
+    task = regen_evolve.start_from_body(body, "left")
+    g = growth.random_genomes(40, cfg.growth_config(), np.random.default_rng(5), scale=0.3)
+    whole = regen_evolve.regrow(g, cfg, task)
+    perm = np.random.default_rng(6).permutation(len(g))
+    assert np.array_equal(regen_evolve.regrow(g[perm], cfg, task), whole[perm])
+    assert np.array_equal(regen_evolve.regrow(g[7:19], cfg, task), whole[7:19])
+    assert np.array_equal(regen_evolve.regrow(g[3:4], cfg, task), whole[3:4])
+
+
+def test_evaluate_regrows_only_the_individuals_without_a_known_fitness(body):
+    cfg = regen_evolve.RegenEvolutionConfig.tiny()
+    task = regen_evolve.start_from_body(body, "left")
+    g = growth.random_genomes(6, cfg.growth_config(), np.random.default_rng(1))
+    full = regen_evolve.evaluate(g, cfg, task)
+    assert np.array_equal(full, regen_evolve.matches(regen_evolve.regrow(g, cfg, task), task))
+    known = np.array([-1.0, np.nan, -2.0, np.nan, np.nan, -3.0])
+    part = regen_evolve.evaluate(g, cfg, task, known)
+    assert list(part[[0, 2, 5]]) == [-1.0, -2.0, -3.0]  # kept, not regrown
+    assert np.array_equal(part[[1, 3, 4]], full[[1, 3, 4]])
+    with pytest.raises(ValueError, match="known fitness must have shape"):
+        regen_evolve.evaluate(g, cfg, task, known[:3])
+
+
+@pytest.mark.parametrize("network", ["ff", "lstm"])
+def test_skipping_the_elites_gives_exactly_the_run_that_regrows_them(body, tmp_path, network):
+    cfg = regen_evolve.RegenEvolutionConfig.tiny(network, generations=6, truncation=6, elitism=6)
+    task = regen_evolve.start_from_body(body, "left")
+    old = regen_evolve.load_result(regen_evolve.run(cfg, task, 4, tmp_path / "old", progress=False,
+                                                    reevaluate_elites=True))
+    new = regen_evolve.load_result(regen_evolve.run(cfg, task, 4, tmp_path / "new", progress=False))
+    assert np.array_equal(old["genome"], new["genome"]) and np.array_equal(old["regrown"], new["regrown"])
+    pd.testing.assert_frame_equal(old["generations"], new["generations"])

@@ -1,0 +1,182 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+# ---
+
+# %% [markdown]
+# # The paper's headline numbers beside ours
+#
+# Every number the paper reports for its experiment (run costs, the evolution runs' sizes,
+# Tables 1-3 cell by cell, training steps and times, the claims of its text), each with where
+# the paper prints it (`softregen.paper_values`: table or section, and the line of the paper's
+# LaTeX source), next to ours and the scale ours ran at (read from the cached run folders'
+# config and provenance, so the table follows the cache). Our bodies stand for the paper's
+# Biped, Tripod and Multiped as `softregen.paper.regen_targets` matches them: the evolved
+# targets of `data/morphologies/targets.json` once their runs are cached, until then the
+# Voxelyze reference bodies walker-047, legged-025 and legged-038 by position only, which are
+# neither the paper's bodies nor evolved, so their distances and ratios measure other robots.
+# Our costs are wall times on the shared 2-core machine (`provenance.json`: cores, load from
+# other work); the paper's are on its hardware (8 CPUs, 1 CPU core, a GTX 1650).
+#
+# At `SCALE=tiny` the toy runs of the other notebooks stand in, so every row's code runs.
+
+# %% tags=["parameters"]
+from softregen import paper
+
+SCALE = paper.scale()
+
+# %%
+import numpy as np
+import pandas as pd
+
+from softregen import damage, paper_values
+
+NETWORKS = {"ff": "feed forward", "lstm": "recurrent"}
+if SCALE == "tiny":
+    toy = dict(name="table_paper_comparison", networks={"ff": "ff"}, seeds=(0,), population=4, generations=2)
+    evolution = {2: paper.load_evolution(2, SCALE, sim_time=0.03, settle_time=0.02, **toy),
+                 3: paper.load_evolution(3, SCALE, sim_time=0.01, settle_time=0.005, **toy)}
+else:
+    evolution = {dim: paper.load_evolution(dim, SCALE) for dim in (2, 3)}
+regen = paper.load_regen(SCALE)
+evolved = paper.load_evolved_regen(SCALE)
+
+rows = []
+
+
+def add(topic, target, quantity, ours, ours_text=None, body="", scale="", paper_target=None):
+    """One row: the paper's value of (topic, paper_target or target, quantity) beside ours."""
+    key = paper_target if paper_target is not None else target
+    try:
+        pv = paper_values.get(topic, key, quantity)
+        paper_value, printed, where = pv.value, pv.printed, pv.where
+    except KeyError:
+        paper_value, printed, where = None, "", ""
+    if ours_text is None:
+        ours_text = "" if ours is None or (isinstance(ours, float) and np.isnan(ours)) else (
+            f"{ours:.3g}" if isinstance(ours, float) else str(ours))
+    rows.append({"topic": topic, "paper target": key or "", "quantity": quantity, "paper": printed,
+                 "ours": ours_text, "our body / run": body, "our scale": scale, "where in the paper": where,
+                 "paper value": paper_value if isinstance(paper_value, (int, float)) else None,
+                 "our value": ours if isinstance(ours, (int, float, np.floating)) else None})
+
+
+def hours(seconds):
+    return None if seconds is None else seconds / 3600
+
+
+def cores(prov):
+    return (prov.get("machine") or {}).get("cpus")
+
+
+# %% [markdown]
+# ## Evolution of 2D and 3D robots (sections 3.1, 3.2; Figs. 3-4)
+# Our largest run of each dimension stands beside the paper's runs; the smaller runs give the
+# count of runs per network.
+
+# %%
+for dim in (2, 3):
+    topic = f"evolution-{dim}d"
+    runs = evolution[dim]
+    big = max(runs, key=lambda r: r.config.population * len(r.generations))
+    scale = f"{big.scale} (population x generations), {big.config.network}, seed {big.seed}"
+    add(topic, "", "population", big.config.population, body=big.name, scale=scale)
+    add(topic, "", "generations", len(big.generations), body=big.name, scale=scale)
+    add(topic, "", "mutation sigma" if dim == 2 else "truncation",
+        big.config.sigma if dim == 2 else big.config.truncation / big.config.population, body=big.name, scale=scale)
+    counts = {net: [r for r in runs if r.config.network == net] for net in NETWORKS}
+    add(topic, "", "runs per network", None,
+        "; ".join(f"{NETWORKS[n]} {len(rs)} ({', '.join(sorted({r.scale for r in rs}))})" for n, rs in counts.items() if rs),
+        body=f"{len(runs)} runs", scale="population x generations per run")
+    h = hours(big.wall_s)
+    add(topic, "", "hours per run", h, None if h is None else f"{h:.2f} h on {cores(big.provenance)} shared cores",
+        body=big.name, scale=scale)
+    add(topic, "", "best fitness reached", big.best_fitness, body=big.name,
+        scale=f"{scale}; best in generation {big.best_generation}")
+    for net, curve in paper.fitness_by_network([r for r in runs if r is not big], NETWORKS).items():
+        add(topic, "", f"best fitness reached, mean of {NETWORKS[net]} runs", float(curve["mean"].iloc[-1]),
+            f"{curve['mean'].iloc[-1]:.3g} [{curve['low'].iloc[-1]:.3g}, {curve['high'].iloc[-1]:.3g}]",
+            body=f"{int(curve['runs'].iloc[0])} runs", scale=f"{len(curve)} generations, 95 % CI")
+
+# %% [markdown]
+# ## Evolutionary regeneration (section 4.1, Table 1)
+
+# %%
+for name, r in evolved.items():
+    p, cfg, loc = r.paper, r.config, r.locomotion
+    scale = f"{cfg.population} x {len(r.generations)} (population x generations), {cfg.network}"
+    add("regen-evolve", "", "population", cfg.population, body=name, scale=scale, paper_target="")
+    add("regen-evolve", "", "generations", len(r.generations), body=name, scale=scale, paper_target="")
+    prov = r.provenance
+    h = hours(prov.get("generation_s_total") or prov.get("wall_s"))
+    add("regen-evolve", p, "hours", h, None if h is None else f"{h:.2f} h of generation compute on "
+        f"{cores(prov)} shared cores", body=name, scale=scale, paper_target=p)
+    add("table1", p, "network", NETWORKS[cfg.network], body=name, scale=scale, paper_target=p)
+    add("table1", p, "similarity", r.similarity, f"{100 * r.similarity:.1f}% ({r.matches}/{r.grid_cells})",
+        body=name, scale=scale, paper_target=p)
+    for q, key in (("original distance", "original"), ("damaged distance", "damaged"),
+                   ("regrown distance", "regrown")):
+        add("table1", p, q, loc[key], body=name, scale="SimConfig.paper_3d(): 0.55 s, 0.05 s settle", paper_target=p)
+    for q in ("damaged", "regrown"):
+        v = loc[f"{q}_ratio"]
+        add("table1", p, q, v, f"{100 * v:.1f}%", body=name, scale="distance / original", paper_target=p)
+
+# %% [markdown]
+# ## Differentiable regeneration (section 4.2, Tables 2-3)
+
+# %%
+add("train-regen", "", "step budget", None, "; ".join(f"{n} {r.config['config']['steps']}" for n, r in regen.items()),
+    body="all", scale="train-regen --steps (stopped earlier by --stop-similarity)", paper_target="")
+for name, r in regen.items():
+    p, s, ev = r.paper, r.summary, r.eval
+    scale = f"{s['steps']} of {r.config['config']['steps']} steps ({s['stop']}), 1 CPU thread"
+    add("train-regen", p, "training steps", s["steps"], body=name, scale=scale, paper_target=p)
+    add("train-regen", p, "training minutes", s["train_wall_s"] / 60,
+        f"{s['train_wall_s'] / 60:.2f} min ({s['it_per_s']:.1f} it/s, CPU)", body=name, scale=scale, paper_target=p)
+    add("regrow", "", "growth steps", ev["grow_steps"], body=name, scale=f"{ev['trials']} trials", paper_target="")
+    add("regrow", "", "growth similarity", float(np.mean(ev["growth"]["final"])),
+        f"{100 * np.mean(ev['growth']['final']):.2f}% (exact in "
+        f"{sum(x is not None for x in ev['growth']['first_exact_step'])}/{ev['trials']} trials)",
+        body=name, scale=f"{ev['trials']} trials", paper_target="")
+    add("regrow", p, "regrowth steps", ev["regrow_steps"], body=name, scale="", paper_target=p)
+    for cut in damage.CUTS:
+        v = float(np.mean(ev["damage"][cut]["final"]))
+        add("table3", p, cut, v, f"{100 * v:.1f}%", body=name,
+            scale=f"mean of {ev['trials']} trials, {ev['regrow_steps']} steps", paper_target=p)
+    loc = r.locomotion
+    for cut in damage.CUTS:
+        for which in ("damaged", "regrown"):
+            v = loc[cut][f"{which}_ratio"] if loc else None
+            add("table2", p, f"{cut} {which}", v, "" if v is None else f"{100 * v:.1f}%", body=name,
+                scale="trial 0's bodies, distance / original", paper_target=p)
+
+# %% [markdown]
+# ## The claims of the text
+
+# %%
+cut_means = [float(np.mean(r.eval["damage"][c]["final"])) for r in regen.values() for c in damage.CUTS]
+add("regrow", "", "lowest similarity after a cut", min(cut_means), f"{100 * min(cut_means):.1f}%",
+    body="all bodies, all cuts", scale="mean over trials", paper_target="")
+ratios = [r.locomotion[c]["regrown_ratio"] for r in regen.values() if r.locomotion for c in damage.CUTS]
+ratios = [x for x in ratios if x is not None]
+if ratios:
+    add("regrow", "", "regrown locomotion", min(ratios),
+        f"lowest {100 * min(ratios):.0f}%; {sum(x > 0.8 for x in ratios)} of {len(ratios)} cuts above 80%",
+        body="all bodies, all cuts", scale="distance / original", paper_target="")
+further = [(n, evolved[n].locomotion["regrown"], regen[n].locomotion["left"]["regrown"])
+           for n in evolved if n in regen and regen[n].locomotion]
+if further:
+    add("regrow", "", "Fig. 9: differentiable-regrown travels further than evolution-regrown", None,
+        f"{sum(d > e for _, e, d in further)} of {len(further)} "
+        f"({', '.join(f'{n}: {d:.2f} vs {e:.2f}' for n, e, d in further)})",
+        body="left cut", scale="voxel lengths", paper_target="")
+
+# In the paper's order of topics; within a topic, the targets in the order they were added.
+ORDER = ("evolution-2d", "evolution-3d", "regen-evolve", "table1", "train-regen", "regrow", "table2", "table3")
+table = pd.DataFrame(rows)
+table = table.sort_values("topic", key=lambda c: c.map(ORDER.index), kind="stable").reset_index(drop=True)
+paper.save_table(table, "table_paper_comparison")
+table
