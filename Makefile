@@ -1,6 +1,7 @@
 # softregen paper package.
 #   make          regenerate every figure and table from the cached results in data/
 #   make test     run the whole test suite (every notebook included, at SCALE=tiny)
+#   make lab      open the notebooks in JupyterLab (installs the `lab` extra into .venv)
 # Results (slow, `make data`) and figures (fast, `make`) are separate; `make clean` never
 # touches data/.
 
@@ -14,10 +15,10 @@ FIG_NOTEBOOKS := $(sort $(wildcard notebooks/fig*.py))
 TABLE_NOTEBOOKS := $(sort $(wildcard notebooks/table*.py))
 nb_out = $(patsubst notebooks/%.py,build/notebooks/%.ipynb,$(1))
 
-.PHONY: all venv figures tables test data bench clean
+.PHONY: all venv figures tables pages lab lab-setup test data bench clean
 .DEFAULT_GOAL := all
 
-all: figures tables
+all: figures tables pages
 
 venv: $(STAMP)
 
@@ -31,11 +32,20 @@ $(STAMP): pyproject.toml
 
 figures: $(call nb_out,$(FIG_NOTEBOOKS))
 tables: $(call nb_out,$(TABLE_NOTEBOOKS))
+pages: $(patsubst %.ipynb,%.html,$(call nb_out,$(FIG_NOTEBOOKS) $(TABLE_NOTEBOOKS))) build/notebooks/index.html
 
 # A notebook reruns when it, the library, or the cached data it reads change. Notebook-specific
 # data dependencies are listed below the rule.
 build/notebooks/%.ipynb: notebooks/%.py $(LIB) tools/run_notebook.py $(STAMP)
 	$(PY) tools/run_notebook.py $< --out $@
+
+# Each executed notebook as a page to read (outputs and figures embedded), and their index in
+# the order of the paper (tools/pages.py).
+PAGE_DEPS := tools/pages.py $(wildcard tools/pages/*.j2)
+build/notebooks/%.html: build/notebooks/%.ipynb $(PAGE_DEPS)
+	$(PY) tools/pages.py page $< --out $@
+build/notebooks/index.html: $(call nb_out,$(FIG_NOTEBOOKS) $(TABLE_NOTEBOOKS)) $(PAGE_DEPS)
+	$(PY) tools/pages.py index $(filter %.ipynb,$^) --out $@
 
 # --- data each notebook reads (add a line per notebook) ----------------------------------
 build/notebooks/fig_cell_types.ipynb: data/morphologies/walker.vxa
@@ -59,6 +69,25 @@ build/notebooks/fig_sim_fidelity.ipynb: $(wildcard data/sim_fidelity/*.json)
 
 test: $(STAMP)
 	$(PY) -m pytest
+
+# --- JupyterLab on the repository: notebooks/*.py open as notebooks (jupytext) ---------------
+# lab-setup adds the `lab` extra to .venv, registers the .venv kernel as "softregen" (the
+# default kernel), and makes JupyterLab open .py files as notebooks (tools/lab/). Saving a
+# notebook writes its .py alone (jupytext.toml). `make lab LAB_ARGS="--port 8899 --no-browser"`
+# passes options on.
+LAB_STAMP := $(VENV)/.lab-stamp
+LAB_ARGS ?=
+lab-setup: $(LAB_STAMP)
+$(LAB_STAMP): $(STAMP) tools/lab/overrides.json tools/lab/jupyter_server_config.json
+	$(PY) -m pip install --quiet -e ".[test,ray,lab]"
+	$(PY) -m ipykernel install --sys-prefix --name softregen --display-name "Python 3 (softregen .venv)"
+	install -D -m 644 tools/lab/overrides.json $(VENV)/share/jupyter/lab/settings/overrides.d/softregen.json
+	install -D -m 644 tools/lab/jupyter_server_config.json $(VENV)/etc/jupyter/jupyter_server_config.json
+	touch $@
+
+lab: $(LAB_STAMP)
+	$(VENV)/bin/jupyter lab --notebook-dir=. --ServerApp.default_url=/lab/tree/notebooks \
+		$(if $(filter 0,$(shell id -u)),--allow-root) $(LAB_ARGS)
 
 # --- slow: recompute the cached results in data/ --------------------------------------------
 # The recipes live in data.mk (add yours there, to its DATA_TARGETS), so that `make` never
