@@ -16,6 +16,8 @@ Variants:
               run's terms, backward, gradient normalisation, Adam), through the compiled path;
               the figure a training run sees (released architecture only)
   train-tensor  the same through the tensor-op path
+  train-noguard  `train` without the dead-pool guard's per-step scan of the pool (the step as
+              it was before issue 11): train / train-noguard is the guard's cost
   conv3d      a straightforward loop: NCA.conv_step (conv3d perception on channels-first
               tensors, 1x1x1 conv3d layers, max_pool3d masks), autograd per op
   gather      the 27 neighbourhoods gathered with one index into a (C, 27, cells) array, the
@@ -164,8 +166,8 @@ def time_training(variant: str, config: NCAConfig, threads: int, iters: int, war
     """(it/s, CPU it/s, fraction of the grid alive at the end) of ``iters`` training steps."""
     torch.set_num_threads(threads)
     ck = checkpoint()
-    if variant in ("train", "train-tensor"):
-        return time_trainer(ck, variant == "train", iters, warmup)
+    if variant in ("train", "train-tensor", "train-noguard"):
+        return time_trainer(ck, variant != "train-tensor", iters, warmup, guard=variant != "train-noguard")
     model = NCA(config, seed=0)
     if config == NCAConfig(**{**ck["config"]["nca"], "update_widths": tuple(ck["config"]["nca"]["update_widths"])}):
         model.load_state_dict(ck["model"])             # the trained network keeps the bodies alive
@@ -205,11 +207,14 @@ def time_training(variant: str, config: NCAConfig, threads: int, iters: int, war
     return iters / (time.perf_counter() - t0), iters / (time.process_time() - c0), alive_fraction(out, config)
 
 
-def time_trainer(ck: dict, compiled: bool, iters: int, warmup: int):
+def time_trainer(ck: dict, compiled: bool, iters: int, warmup: int, guard: bool = True):
     """Whole steps of Algorithm 1 (softregen.train.Trainer), resumed from the checkpoint."""
-    from softregen import nca
+    from softregen import nca, train
     from softregen.train import Trainer, TrainConfig
 
+    guarded = train.dead_states
+    if not guard:
+        train.dead_states = lambda state, config: torch.zeros(state.shape[0], dtype=torch.bool)
     nca.COMPILED_CPU = compiled
     trainer = Trainer(ck["target"], TrainConfig.from_dict(ck["config"]), seed=ck["seed"])
     trainer.load_state_dict(ck)
@@ -218,6 +223,7 @@ def time_trainer(ck: dict, compiled: bool, iters: int, warmup: int):
             t0, c0 = time.perf_counter(), time.process_time()
         trainer.train_step()
     nca.COMPILED_CPU = True
+    train.dead_states = guarded
     return (iters / (time.perf_counter() - t0), iters / (time.process_time() - c0),
             alive_fraction(trainer.pool, trainer.config.nca))
 

@@ -41,7 +41,7 @@ for name, (model, payload) in models.items():
     steps = ev["grow_steps"]
     shows = sorted({0, 1, 2, 5, 10, 20, 40, steps} & set(range(steps + 1)))
     gen = torch.Generator().manual_seed(ev["seed"])
-    x = seed_state(payload["target"].shape, model.config, generator=gen)[None]
+    x = seed_state(payload["target"].shape, model.config, generator=gen, cell=payload["seed_cell"])[None]
     hist = [types(x[0], model.config)]
     with torch.no_grad():
         for _ in range(steps):

@@ -43,7 +43,8 @@ for name, (model, payload) in models.items():
     target = payload["target"]
     gen = torch.Generator().manual_seed(ev["seed"])
     with torch.no_grad():
-        grown = model(seed_state(target.shape, model.config, generator=gen)[None], ev["grow_steps"], generator=gen)
+        grown = model(seed_state(target.shape, model.config, generator=gen, cell=payload["seed_cell"])[None],
+                      ev["grow_steps"], generator=gen)
     n_regrow = ev["regrow_steps"]
     shows = sorted({1, 5, 10, 50, n_regrow} & set(range(1, n_regrow + 1)))
     fig = plt.figure(figsize=(2.0 * (len(shows) + 2), 2.3 * len(SHOWN_CUTS)))
