@@ -621,17 +621,17 @@ def _cmd_view(args):
         from .nca import load_model
 
         torch.set_num_threads(1)  # a 9x9x9 grid: one thread is fastest
-        bar = _stages(["grow", "draw", "write"], args.quiet)
-        bar.set_description("grow")
         try:
             model, payload = load_model(src)
         except ValueError as e:
             raise UserError(str(e)) from None
         if "target" not in payload:
             raise UserError(f"{src} holds no target morphology (not written by train-regen?)")
+        bar = _stages(["grow", "draw", "write"], args.quiet)
+        bar.set_description("grow")
         states, labels, ticks = view.regrowth_history(
             model, payload["target"], args.damage, grow_steps=args.grow_steps, regrow_steps=args.steps,
-            seed=args.seed, every=args.every)
+            seed=args.seed, every=args.every, cell=payload["seed_cell"])
         bar.update(); bar.set_description("draw")
         name = str(payload.get("target_name") or Path(src).parent.name).split("#")[-1]
         fig = view.regrowth_figure(states, labels, ticks=ticks,
@@ -642,8 +642,6 @@ def _cmd_view(args):
         from . import morphology
 
         if kind == "trajectory":
-            bar = _stages(["load", "draw", "write"], args.quiet)
-            bar.set_description("load")
             try:
                 tr = view.load_trajectory(src)
             except ValueError as e:
@@ -651,9 +649,9 @@ def _cmd_view(args):
             body = morphology.validate(tr["morphology"], name=src)
         else:
             body = morphology.load(src)
-            bar = _stages(["simulate", "draw", "write"] if args.simulate else ["draw", "write"], args.quiet)
         if not body.any():
             raise UserError(f"{src}: the body has no voxels, nothing to show")
+        bar = _stages(["simulate", "draw", "write"] if args.simulate else ["draw", "write"], args.quiet)
         if args.simulate:
             from .sim import SimConfig, simulate
 
@@ -672,7 +670,9 @@ def _cmd_view(args):
             if res.diverged[0]:
                 print(f"softregen view: warning: the simulation of {src} diverged", file=sys.stderr)
         if kind == "trajectory" or args.simulate:
-            bar.update(); bar.set_description("draw")
+            if args.simulate:
+                bar.update()
+            bar.set_description("draw")
             name = src.split("#")[-1] if "#" in src else Path(src).stem
             if name == "best_trajectory":
                 name = Path(src).parent.name

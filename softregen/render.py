@@ -187,3 +187,265 @@ def write_gif(path, pos, material, *, times=None, view: str | None = None, fps: 
         plt.close(fig)
     imageio.mimsave(path, images, duration=1.0 / fps, loop=0)
     return path
+
+
+# --- the deformed surface of a voxel body, for 3D views and GIFs -----------------------------
+
+class SurfaceMesh:
+    """The outer faces of a voxel body as quads over shared corner vertices.
+
+    ``vertices`` (F, V, 3) in voxel lengths (x, y, z), one row per frame; ``quads`` (Q, 4)
+    vertex indices of each exposed voxel face (a face whose neighbour is empty); ``cell_type``
+    (Q,) the material of the voxel a face belongs to. Interior faces are left out, so a body's
+    mesh is its skin, and each corner is shared by the faces around it, so the skin deforms
+    with the body.
+    """
+
+    def __init__(self, vertices, quads, cell_type):
+        self.vertices = np.asarray(vertices, dtype=np.float32)
+        self.quads = np.asarray(quads, dtype=np.int32).reshape(-1, 4)
+        self.cell_type = np.asarray(cell_type, dtype=np.uint8)
+
+    @property
+    def triangles(self) -> np.ndarray:
+        """(2Q, 3) vertex indices: each quad split along its 0-2 diagonal."""
+        q = self.quads
+        return np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]], axis=0)
+
+    @property
+    def triangle_type(self) -> np.ndarray:
+        return np.concatenate([self.cell_type, self.cell_type])
+
+
+_NEIGHBOURS_26 = np.array([(dx, dy, dz) for dz in (-1, 0, 1) for dy in (-1, 0, 1) for dx in (-1, 0, 1)
+                           if (dx, dy, dz) != (0, 0, 0)])
+_CORNERS = np.array([(x, y, z) for z in (0, 1) for y in (0, 1) for x in (0, 1)])
+
+
+def _lookup(xyz: np.ndarray, shape_xyz) -> np.ndarray:
+    """Grid (X+2, Y+2, Z+2) of voxel indices by lattice position shifted by one (-1: empty)."""
+    grid = -np.ones(tuple(np.asarray(shape_xyz) + 2), dtype=np.int64)
+    grid[tuple((xyz + 1).T)] = np.arange(len(xyz))
+    return grid
+
+
+def _sum_rows(index, n: int, values: np.ndarray) -> np.ndarray:
+    """Rows of ``values`` summed into ``n`` bins by ``index`` (a sparse product, far faster than
+    ``np.add.at``)."""
+    from scipy.sparse import csr_matrix
+
+    flat = values.reshape(len(index), -1)
+    s = csr_matrix((np.ones(len(index)), (index, np.arange(len(index)))), shape=(n, len(index)))
+    return np.asarray(s @ flat).reshape((n,) + values.shape[1:])
+
+
+def voxel_rotations(xyz, pos, *, regularise: float = 1e-3) -> np.ndarray:
+    """(F, N, 3, 3) orientation of each voxel, fitted to where its neighbours are.
+
+    ``xyz`` (N, 3) lattice positions, ``pos`` (F, N, 3) simulated voxel centres. For each voxel
+    the rotation that best maps the lattice offsets to its 26-neighbours onto their present
+    offsets (Kabsch's least squares); ``regularise`` pulls directions the neighbours leave open
+    (a voxel with one neighbour, a flat sheet's normal) towards the unrotated frame, and a voxel
+    with no neighbour keeps the identity. The trajectories record centres only, so this is how
+    a tumbling body's cubes turn with it.
+    """
+    xyz = np.asarray(xyz, dtype=np.int64)
+    pos = np.asarray(pos, dtype=np.float64)
+    n = len(xyz)
+    lut = _lookup(xyz, xyz.max(0) + 1 if n else (0, 0, 0))
+    i_idx, j_idx, offs = [], [], []
+    for e in _NEIGHBOURS_26:
+        j = lut[tuple((xyz + e + 1).T)]
+        ok = j >= 0
+        i_idx.append(np.flatnonzero(ok)); j_idx.append(j[ok]); offs.append(np.broadcast_to(e, (ok.sum(), 3)))
+    i_idx, j_idx = np.concatenate(i_idx), np.concatenate(j_idx)
+    offs = np.concatenate(offs).astype(np.float64)
+    d = pos[:, j_idx] - pos[:, i_idx]  # (F, P, 3)
+    outer = offs[None, :, :, None] * d[:, :, None, :]  # (F, P, 3, 3): e d^T
+    h = _sum_rows(i_idx, n, outer.transpose(1, 0, 2, 3)).transpose(1, 0, 2, 3) + regularise * np.eye(3)
+    u, _, vt = np.linalg.svd(h)
+    v = vt.transpose(0, 1, 3, 2)
+    sign = np.sign(np.linalg.det(v @ u.transpose(0, 1, 3, 2)))
+    fix = np.ones(h.shape[:2] + (3,))
+    fix[..., 2] = np.where(sign == 0, 1.0, sign)
+    return (v * fix[..., None, :]) @ u.transpose(0, 1, 3, 2)
+
+
+def surface_mesh(morphology, pos=None, *, rotate: bool = True) -> SurfaceMesh:
+    """The skin of body ``morphology`` (``m[z, y, x]``), at rest or at every frame of ``pos``.
+
+    ``pos`` (F, N, 3) are the simulated voxel centres in the raster order of the body's
+    non-empty voxels (``SimResult.trajectory``); without it the mesh is the body at rest on the
+    lattice (one frame). A corner's position is the mean, over the voxels that share it, of the
+    voxel's centre plus its half-diagonal turned by the voxel's fitted orientation
+    (``voxel_rotations``; ``rotate=False`` keeps every voxel unturned).
+    """
+    m = validate(morphology)
+    xyz = np.argwhere(m > 0)[:, ::-1].astype(np.int64)
+    if not len(xyz):
+        f = 1 if pos is None else len(pos)
+        return SurfaceMesh(np.zeros((f, 0, 3)), np.zeros((0, 4)), np.zeros(0))
+    shape_xyz = np.array(m.shape[::-1])
+    lut = _lookup(xyz, shape_xyz)
+    quads, qtype = [], []
+    for axis in range(3):
+        b, c = [k for k in range(3) if k != axis]
+        for side in (0, 1):
+            step = np.zeros(3, np.int64)
+            step[axis] = 1 if side else -1
+            open_ = lut[tuple((xyz + step + 1).T)] < 0
+            corners = np.zeros((4, 3), np.int64)
+            corners[:, axis] = side
+            corners[:, b] = (0, 1, 1, 0)
+            corners[:, c] = (0, 0, 1, 1)
+            v = np.flatnonzero(open_)
+            quads.append(xyz[v, None, :] + corners[None])
+            qtype.append(m[xyz[v, 2], xyz[v, 1], xyz[v, 0]])
+    quads = np.concatenate(quads)  # (Q, 4, 3) integer corner positions
+    qtype = np.concatenate(qtype)
+    corners, inverse = np.unique(quads.reshape(-1, 3), axis=0, return_inverse=True)
+    quads_v = inverse.reshape(-1, 4)
+    if pos is None:
+        return SurfaceMesh(corners[None].astype(np.float32), quads_v, qtype)
+    pos = np.asarray(pos, dtype=np.float64)
+    if pos.ndim != 3 or pos.shape[1:] != (len(xyz), 3):
+        raise ValueError(f"pos must be (frames, {len(xyz)}, 3) for this body's {len(xyz)} voxels, "
+                         f"got {pos.shape}")
+    # every (corner, voxel sharing it) pair, with the corner's offset from that voxel's centre
+    vert, vox, off = [], [], []
+    for o in _CORNERS:
+        j = lut[tuple((corners - o + 1).T)]
+        ok = j >= 0
+        vert.append(np.flatnonzero(ok)); vox.append(j[ok]); off.append(np.broadcast_to(o - 0.5, (ok.sum(), 3)))
+    vert, vox = np.concatenate(vert), np.concatenate(vox)
+    off = np.concatenate(off).astype(np.float64)
+    if rotate:
+        rot = voxel_rotations(xyz, pos)  # (F, N, 3, 3)
+        est = pos[:, vox] + np.einsum("fpij,pj->fpi", rot[:, vox], off)
+    else:
+        est = pos[:, vox] + off[None]
+    total = _sum_rows(vert, len(corners), est.transpose(1, 0, 2))
+    count = np.bincount(vert, minlength=len(corners))
+    return SurfaceMesh((total / count[:, None, None]).transpose(1, 0, 2), quads_v, qtype)
+
+
+# --- animated GIFs of the 3D skin -------------------------------------------------------------
+
+_LIGHT = np.array([0.35, -0.55, 0.75]) / np.linalg.norm([0.35, -0.55, 0.75])
+
+
+def _shaded(vertices, quads, cell_type):
+    """(Q, 4) RGBA of each quad: its cell type's colour, dimmed by how far it faces from the light."""
+    p = vertices[quads]  # (Q, 4, 3)
+    normal = np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1])
+    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-12)
+    shade = 0.6 + 0.4 * np.abs(normal @ _LIGHT)
+    rgb = colour_table()[cell_type] * shade[:, None]
+    return np.concatenate([rgb, np.ones((len(rgb), 1))], axis=1)
+
+
+def _floor_quads(x0, x1, y0, y1):
+    xs, ys = np.arange(np.floor(x0), np.ceil(x1)), np.arange(np.floor(y0), np.ceil(y1))
+    gx, gy = (a.ravel() for a in np.meshgrid(xs, ys, indexing="ij"))
+    quads = np.stack([np.stack([gx, gy], 1), np.stack([gx + 1, gy], 1), np.stack([gx + 1, gy + 1], 1),
+                      np.stack([gx, gy + 1], 1)], axis=1)
+    quads = np.concatenate([quads, np.zeros(quads.shape[:2] + (1,))], axis=2)
+    grey = np.where(((gx + gy) % 2)[:, None] == 0, 0.62, 0.80)
+    return quads, np.concatenate([np.repeat(grey, 3, axis=1), np.ones((len(gx), 1))], axis=1)
+
+
+def _draw_skin(ax, vertices, mesh, centre, half, top, caption, elev, azim, floor=True):
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    ax.clear()
+    ax.set_axis_off()
+    cx, cy = centre
+    if floor:
+        fq, fc = _floor_quads(cx - half, cx + half, cy - half, cy + half)
+        ax.add_collection3d(Poly3DCollection(fq, facecolors=fc, edgecolors="none"))
+    if len(mesh.quads):
+        ax.add_collection3d(Poly3DCollection(vertices[mesh.quads], facecolors=_shaded(vertices, mesh.quads, mesh.cell_type),
+                                             edgecolors=(0.1, 0.1, 0.1, 0.35), linewidths=0.3))
+    ax.set_xlim(cx - half, cx + half)
+    ax.set_ylim(cy - half, cy + half)
+    ax.set_zlim(0, top)
+    ax.set_box_aspect((2 * half, 2 * half, top))
+    ax.view_init(elev=elev, azim=azim)
+    ax.set_title(caption, fontsize=8, y=0.97)
+
+
+def _save_gif(path, images, fps: int):
+    import imageio.v2 as imageio
+
+    imageio.mimsave(path, images, duration=1000.0 / fps, loop=0)
+    return path
+
+
+def _render_frames(draw, n, *, size, dpi):
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=size, dpi=dpi)
+    ax = fig.add_axes((0, 0, 1, 1), projection="3d")
+    images = []
+    try:
+        for f in range(n):
+            draw(ax, f)
+            fig.canvas.draw()
+            images.append(np.asarray(fig.canvas.buffer_rgba())[:, :, :3].copy())
+    finally:
+        plt.close(fig)
+    return images
+
+
+def locomotion_gif(path, morphology, pos, times, *, settle_time: float = 0.0, max_frames: int = 80,
+                   fps: int = 15, size=(4.0, 3.0), dpi: int = 80, elev: float = 22.0, azim: float = -62.0,
+                   title: str = ""):
+    """A simulated run as an animated GIF of the body's skin (``surface_mesh``) in the paper's
+    colours, the view following the body over a checkerboard floor, with the time and the
+    distance travelled since the settle time. ``pos``/``times`` as in ``SimResult.trajectory``;
+    frames are thinned to ``max_frames`` as ``view.pick_frames`` does. Returns the path."""
+    from .view import pick_frames, travelled
+
+    pos, times = np.asarray(pos), np.asarray(times, float)
+    keep = pick_frames(times, max_frames, settle_time=settle_time, settle_frames=4)
+    pos, times = pos[keep], times[keep]
+    mesh = surface_mesh(morphology, pos)
+    dist = travelled(times, pos, settle_time)
+    v = mesh.vertices
+    com = v.mean(axis=1)[:, :2]
+    extent = max(np.ptp(v[:, :, 0], axis=1).max(), np.ptp(v[:, :, 1], axis=1).max())
+    half = max(5.0, 0.8 * float(extent))
+    top = max(float(v[:, :, 2].max()) + 0.5, 4.0)
+    lead = f"{title}: " if title else ""
+
+    def draw(ax, f):
+        cap = (f"{lead}t = {times[f]:.2f} s, settling" if times[f] < settle_time else
+               f"{lead}t = {times[f]:.2f} s, distance {dist[f]:.1f}")
+        _draw_skin(ax, v[f], mesh, com[f], half, top, cap, elev, azim)
+
+    return _save_gif(path, _render_frames(draw, len(times), size=size, dpi=dpi), fps)
+
+
+def regrowth_gif(path, states, labels, *, fps: int = 6, size=(3.6, 3.2), dpi: int = 80, elev: float = 24.0,
+                 azim: float = -62.0, hold: int = 4):
+    """Morphologies on their lattice, one per frame (growth, a cut, regrowth), as an animated
+    GIF with one caption per frame; the first, the cut and the last frame are held ``hold``
+    frames so the eye catches them. Returns the path."""
+    states = [validate(s) for s in states]
+    if len(labels) != len(states):
+        raise ValueError(f"{len(states)} states but {len(labels)} labels")
+    z, y, x = states[0].shape
+    half = max(x, y) / 2 + 1.0
+    order = []
+    for f, lab in enumerate(labels):
+        order += [f] * (hold if f in (0, len(states) - 1) or "damage" in lab else 1)
+    meshes = {f: surface_mesh(states[f]) for f in set(order)}
+
+    def draw(ax, k):
+        f = order[k]
+        _draw_skin(ax, meshes[f].vertices[0], meshes[f], (x / 2, y / 2), half, z + 0.5, labels[f], elev, azim)
+
+    return _save_gif(path, _render_frames(draw, len(order), size=size, dpi=dpi), fps)
