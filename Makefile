@@ -15,7 +15,7 @@ FIG_NOTEBOOKS := $(sort $(wildcard notebooks/fig*.py))
 TABLE_NOTEBOOKS := $(sort $(wildcard notebooks/table*.py))
 nb_out = $(patsubst notebooks/%.py,build/notebooks/%.ipynb,$(1))
 
-.PHONY: all venv figures tables pages lab lab-setup test data bench clean
+.PHONY: all venv figures tables pages lab lab-setup browser test data bench clean
 .DEFAULT_GOAL := all
 
 all: figures tables pages
@@ -69,6 +69,11 @@ build/notebooks/fig_sim_fidelity.ipynb: $(wildcard data/sim_fidelity/*.json)
 
 test: $(STAMP)
 	$(PY) -m pytest
+
+# Chromium (Debian's package; needs root) for tests/test_view.py, which opens `softregen view`'s
+# HTML in a headless browser and checks the screenshots; without it that test is skipped.
+browser:
+	apt-get update && DEBIAN_FRONTEND=noninteractive apt-get install -y chromium
 
 # --- JupyterLab on the repository: notebooks/*.py open as notebooks (jupytext) ---------------
 # lab-setup adds the `lab` extra to .venv, registers the .venv kernel as "softregen" (the
