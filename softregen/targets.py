@@ -1,0 +1,187 @@
+"""The regeneration targets: three evolved robots that walk well and differ in shape (paper section 4).
+
+The paper regrows a Biped, a Tripod and a Multiped, "three morphologies from the previous
+experiments, which are able to locomote well and are as diverse as possible". Here they are
+picked from evolution runs by a written rule:
+
+1. **Robust distance.** 3D distance can be chaotic: a hopper that tumbles travels very
+   different distances under the smallest change of the simulation, and evolution keeps its
+   luckiest run (bench/fitness_chaos.py). Every candidate is simulated at the paper's settings
+   with five time-step fractions, ``ROBUST_DT_FRAC`` (0.9, the paper's, down to 0.7: the same
+   physics integrated differently, wider apart than the ensemble evolution may have selected
+   on), and its robust distance is the median of the five.
+2. **Walks well.** The robust distance is at least ``min_distance`` (default 20 voxel lengths;
+   the best robots of Voxelyze's random reference sets travel about 15).
+3. **Shape: the number of feet**, the face-connected patches of voxels in the body's lowest
+   layer (what stands on the floor at rest): biped 2, tripod 3, multiped 4 or more
+   (monoped 1).
+4. **Pick.** For each of biped, tripod and multiped, the qualifying candidate of that class with
+   the highest robust distance (ties: the narrower range over the five runs, then the
+   earlier candidate). A class without one is filled by the best qualifying candidate whose
+   number of feet is not yet among the picks, so the three still differ in shape (its record
+   names the class it has); fewer than three different numbers of feet is an error.
+
+Identical bodies (a run's best often stays the same for many generations) count once, at
+the first generation that had them.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import morphology
+
+ROBUST_DT_FRAC = (0.9, 0.85, 0.8, 0.75, 0.7)  # time-step fractions of the robust distance
+MIN_DISTANCE = 20.0  # voxel lengths: "walks well" (the reference sets' best travel about 15)
+CLASSES = ("biped", "tripod", "multiped")  # the paper's three targets, by number of feet
+RULE = ("robust distance = median distance over dt_frac {fractions}; keep bodies with robust distance "
+        ">= {min_distance}; feet = face-connected patches of the lowest layer (biped 2, tripod 3, "
+        "multiped >= 4, monoped 1); per class the highest robust distance (ties: narrower range, then "
+        "earlier); a class without a body is filled by the best body with a number of feet not yet picked")
+
+
+def feet(m) -> int:
+    """Number of feet: face-connected patches of voxels in the lowest non-empty layer."""
+    arr = morphology.validate(m)
+    layers = np.flatnonzero(arr.reshape(arr.shape[0], -1).any(axis=1))
+    if not len(layers):
+        return 0
+    _, n = morphology.components(arr[layers[0]][None])
+    return n
+
+
+def shape_class(n_feet: int) -> str:
+    """biped (2 feet), tripod (3), multiped (4 or more), monoped (1), empty (0)."""
+    if n_feet < 0:
+        raise ValueError(f"a body has 0 or more feet, got {n_feet}")
+    return {0: "empty", 1: "monoped", 2: "biped", 3: "tripod"}.get(n_feet, "multiped")
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One evolved body with its distances at the robust time-step fractions."""
+
+    morphology: np.ndarray  # (Z, Y, X) uint8
+    distances: tuple[float, ...]  # voxel lengths, one per fraction (ROBUST_DT_FRAC)
+    run: str = ""  # the evolution run folder it comes from
+    generation: int = -1  # the first generation whose best it was
+    fitness: float = float("nan")  # the fitness evolution selected it on
+
+    @property
+    def robust_distance(self) -> float:
+        return float(np.median(self.distances))
+
+    @property
+    def spread(self) -> float:
+        return float(np.max(self.distances) - np.min(self.distances))
+
+    @property
+    def feet(self) -> int:
+        return feet(self.morphology)
+
+    def record(self, fractions=ROBUST_DT_FRAC) -> dict:
+        """What data/morphologies/<name>.json says about the body."""
+        d = np.asarray(self.distances, dtype=float)
+        return {"run": self.run, "generation": int(self.generation), "evolved_fitness": float(self.fitness),
+                "robust_distance": self.robust_distance, "distance_min": float(d.min()),
+                "distance_max": float(d.max()), "dt_frac": list(fractions), "distances": d.round(4).tolist(),
+                "feet": self.feet, "class": shape_class(self.feet), "voxels": morphology.num_voxels(self.morphology),
+                "materials": morphology.counts(self.morphology)}
+
+
+def pick(candidates, min_distance: float = MIN_DISTANCE) -> list[tuple[str, Candidate]]:
+    """The three targets by the module's rule: ``[(class, candidate)]`` for biped, tripod, multiped."""
+    cands = _distinct(candidates)
+    ok = [c for c in cands if c.robust_distance >= min_distance and c.feet > 0]
+    order = sorted(range(len(ok)), key=lambda i: (-ok[i].robust_distance, ok[i].spread, i))
+    ranked = [ok[i] for i in order]
+    picks: dict[str, Candidate] = {}
+    for cls in CLASSES:
+        best = next((c for c in ranked if shape_class(c.feet) == cls), None)
+        if best is not None:
+            picks[cls] = best
+    for cls in CLASSES:  # fill a missing class with another number of feet
+        if cls not in picks:
+            taken = {c.feet for c in picks.values()}
+            best = next((c for c in ranked if c.feet not in taken), None)
+            if best is not None:
+                picks[cls] = best
+    if len(picks) < len(CLASSES):
+        found = sorted({c.feet for c in ok})
+        raise ValueError(f"{len(ok)} of {len(cands)} candidates travel >= {min_distance} voxel lengths, with "
+                         f"{found or 'no'} feet: three different numbers of feet are needed")
+    return [(cls, picks[cls]) for cls in CLASSES]
+
+
+def _distinct(candidates) -> list[Candidate]:
+    seen, out = set(), []
+    for c in candidates:
+        key = (c.morphology.shape, c.morphology.tobytes())
+        if key not in seen:
+            seen.add(key)
+            out.append(c)
+    return out
+
+
+def robust_distances(bodies, fractions=ROBUST_DT_FRAC, **sim_overrides) -> np.ndarray:
+    """(n, len(fractions)) distances of each 3D body at the paper's settings and each fraction."""
+    from .sim import SimConfig, simulate
+
+    bodies = morphology.validate_batch(bodies, name="bodies")
+    out = np.zeros((len(bodies), len(fractions)))
+    live = [i for i, m in enumerate(bodies) if m.any()]
+    if live:
+        for k, f in enumerate(fractions):
+            res = simulate([bodies[i] for i in live], SimConfig.paper_3d(dt_frac=f, **sim_overrides))
+            out[live, k] = np.asarray(res.distance, dtype=float)
+    return out
+
+
+def run_candidates(run_path, per_run: int = 10) -> list[tuple[np.ndarray, str, int, float]]:
+    """The ``per_run`` distinct best bodies of an evolution run with the highest fitness.
+
+    Returns ``(morphology, run, generation, fitness)`` tuples: each body at the first
+    generation whose best it was.
+    """
+    from .evolve import load_run
+
+    run = load_run(run_path)
+    if not run.best:
+        raise ValueError(f"{run_path}: the run has no finished generation (no best.npz)")
+    first: dict[bytes, int] = {}
+    for g, m in enumerate(run.best["morphology"]):
+        if m.any():
+            first.setdefault(m.tobytes(), g)
+    gens = sorted(first.values(), key=lambda g: (-float(run.best["fitness"][g]), g))[:per_run]
+    return [(run.best["morphology"][g], run.path.name, g, float(run.best["fitness"][g])) for g in gens]
+
+
+def candidates_from_runs(run_paths, per_run: int = 10, fractions=ROBUST_DT_FRAC, **sim_overrides) -> list[Candidate]:
+    """Every run's ``per_run`` best distinct bodies, with their distances at ``fractions``."""
+    found = [c for p in run_paths for c in run_candidates(p, per_run)]
+    if not found:
+        return []
+    dist = robust_distances([c[0] for c in found], fractions, **sim_overrides)
+    return [Candidate(m, tuple(float(x) for x in d), run, g, f) for (m, run, g, f), d in zip(found, dist)]
+
+
+def write_targets(picks, out_dir, *, fractions=ROBUST_DT_FRAC, min_distance: float = MIN_DISTANCE,
+                  extra: dict | None = None) -> list[Path]:
+    """``<out_dir>/<class>.vxa`` and ``<class>.json`` (run, generation, robust distance, feet...)."""
+    from . import provenance
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for cls, c in picks:
+        vxa = morphology.write_vxa(c.morphology, out_dir / f"{cls}.vxa")
+        info = {"name": cls, **c.record(fractions),
+                "rule": RULE.format(fractions=list(fractions), min_distance=min_distance),
+                "code_version": provenance.code_version(), **(extra or {})}
+        provenance.atomic_write_text(out_dir / f"{cls}.json", json.dumps(provenance.to_jsonable(info), indent=1) + "\n")
+        paths += [vxa, out_dir / f"{cls}.json"]
+    return paths

@@ -1,0 +1,94 @@
+"""Choosing the regeneration targets: feet, the pick rule, the written files."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from softregen import morphology, targets
+from softregen.materials import BONE, MUSCLE, SOFT
+from softregen.targets import Candidate
+
+
+def _legged(legs, height=2):
+    """A 7x7x7 body: a torso slab at z = height on legs (y, x) standing on the floor."""
+    m = np.zeros((7, 7, 7), np.uint8)
+    m[height, 1:6, 1:6] = SOFT
+    for y, x in legs:
+        m[:height, y, x] = MUSCLE
+    return m
+
+
+BIPED = _legged([(3, 1), (3, 5)])
+TRIPOD = _legged([(1, 1), (1, 5), (5, 3)])
+MULTIPED = _legged([(1, 1), (1, 3), (1, 5), (5, 1), (5, 3), (5, 5)])
+SLAB = np.zeros((7, 7, 7), np.uint8)
+SLAB[0, 1:6, 1:6] = BONE
+
+
+def test_hand_made_bodies_have_the_feet_they_were_made_with():
+    assert targets.feet(BIPED) == 2 and targets.shape_class(2) == "biped"
+    assert targets.feet(TRIPOD) == 3 and targets.shape_class(3) == "tripod"
+    assert targets.feet(MULTIPED) == 6 and targets.shape_class(6) == "multiped"
+    assert targets.feet(SLAB) == 1 and targets.shape_class(1) == "monoped"
+    assert targets.feet(np.zeros((7, 7, 7), np.uint8)) == 0
+
+
+def test_feet_are_counted_on_the_lowest_layer_with_face_contacts_only():
+    lifted = np.zeros((7, 7, 7), np.uint8)
+    lifted[2:] = BIPED[:5]  # the same biped two layers up: its lowest layer is still its feet
+    assert targets.feet(lifted) == 2
+    corner = np.zeros((7, 7, 7), np.uint8)
+    corner[0, 0, 0] = corner[0, 1, 1] = SOFT  # touching along an edge only: two feet
+    corner[1, 0:2, 0:2] = SOFT
+    assert targets.feet(corner) == 2
+    with pytest.raises(ValueError, match="0 or more feet"):
+        targets.shape_class(-1)
+
+
+def _cand(m, *dist, gen=0):
+    return Candidate(m, tuple(float(d) for d in dist), run="r", generation=gen)
+
+
+def test_pick_takes_the_best_walker_of_each_class():
+    c = [_cand(BIPED, 30, 31, 29), _cand(TRIPOD, 25, 25, 26), _cand(MULTIPED, 40, 10, 41),
+         _cand(_legged([(2, 1), (2, 5)]), 35, 34, 36, gen=7),  # a better biped
+         _cand(_legged([(1, 1), (5, 5)]), 50, 1, 2, gen=9)]  # a lucky hopper: median 2
+    picks = dict(targets.pick(c))
+    assert list(picks) == ["biped", "tripod", "multiped"]
+    assert picks["biped"].generation == 7 and picks["biped"].robust_distance == 35
+    assert picks["tripod"].feet == 3 and picks["multiped"].feet == 6
+
+
+def test_pick_drops_slow_bodies_and_duplicates_and_fills_a_missing_class():
+    slow_tripod = _cand(TRIPOD, 12, 12, 12)  # below the 20-voxel-length bar
+    c = [_cand(BIPED, 30, 30, 30), _cand(BIPED, 30, 30, 30, gen=5), slow_tripod,
+         _cand(MULTIPED, 28, 27, 29), _cand(SLAB, 22, 22, 22)]
+    picks = targets.pick(c)
+    assert [cls for cls, _ in picks] == ["biped", "tripod", "multiped"]
+    got = dict(picks)
+    assert got["biped"].generation == 0  # the first of two identical bodies
+    assert got["tripod"].feet == 1  # no tripod walks well: the monoped fills its place
+    assert len({p.feet for _, p in picks}) == 3
+    with pytest.raises(ValueError, match="three different numbers of feet"):
+        targets.pick([_cand(BIPED, 30, 30, 30), _cand(MULTIPED, 28, 27, 29), slow_tripod])
+
+
+def test_ties_go_to_the_steadier_body():
+    a, b = _legged([(3, 1), (3, 5)]), _legged([(2, 1), (2, 5)])
+    picks = dict(targets.pick([_cand(a, 20, 30, 40), _cand(b, 29, 30, 31), _cand(TRIPOD, 25, 25, 25),
+                               _cand(MULTIPED, 25, 25, 25)]))
+    assert np.array_equal(picks["biped"].morphology, b)
+
+
+def test_write_targets_round_trips_the_bodies_and_records_where_they_came_from(tmp_path):
+    picks = targets.pick([_cand(BIPED, 30, 31, 29), _cand(TRIPOD, 25, 25, 26), _cand(MULTIPED, 40, 10, 41)])
+    targets.write_targets(picks, tmp_path, fractions=(0.9, 0.85, 0.8))
+    for cls, c in picks:
+        assert np.array_equal(morphology.load(tmp_path / f"{cls}.vxa"), c.morphology)
+        info = json.loads((tmp_path / f"{cls}.json").read_text())
+        assert info["run"] == "r" and info["class"] == cls and info["feet"] == c.feet
+        assert info["robust_distance"] == c.robust_distance and info["dt_frac"] == [0.9, 0.85, 0.8]
+        assert info["voxels"] == morphology.num_voxels(c.morphology) and "lowest layer" in info["rule"]
