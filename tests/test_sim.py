@@ -2,6 +2,8 @@
 
 Analytic cases use switches of SimConfig to isolate one mechanism (no floor, no gravity, no
 actuation, no global damping). Sim times are short so the file stays fast on a 2-core CI box.
+The analytic cases and the engine's promises run in both engines, the reference (f64) and the
+fast one (f32; float32 rounding widens a few tolerances, each noted).
 """
 
 from __future__ import annotations
@@ -18,6 +20,12 @@ from softregen.sim import SimConfig, simulate
 L = 1e-3  # voxel size, m
 MASS = CELL_TYPES[SOFT].density * L ** 3
 QUIET = dict(actuation_enabled=False, slow_damping=0.0)  # nothing but the mechanism under test
+PRECISIONS = ("f64", "f32")
+
+
+@pytest.fixture(params=PRECISIONS)
+def precision(request):
+    return request.param
 
 
 def block(shape, material=SOFT):
@@ -36,20 +44,22 @@ def walker():
 
 # --- analytic cases ---------------------------------------------------------------------------
 
-def test_free_fall_follows_semi_implicit_euler_exactly():
-    cfg = SimConfig(sim_time=0.05, settle_time=0.0, floor_enabled=False, record_every=50, **QUIET)
+def test_free_fall_follows_semi_implicit_euler_exactly(precision):
+    cfg = SimConfig(sim_time=0.05, settle_time=0.0, floor_enabled=False, record_every=50, precision=precision,
+                    **QUIET)
     res = simulate([block((1, 1, 1))], cfg)
     tr, dt = res.trajectory[0], res.dt[0]
     n = np.rint(tr["t"] / dt)
-    # v_n = n g dt and z_n = z_0 + g dt^2 n (n + 1) / 2
+    # v_n = n g dt and z_n = z_0 + g dt^2 n (n + 1) / 2 (in f32 to the rounding of ~1100 steps
+    # of a position of up to 35 voxel lengths: 2e-6 each)
     expected = (0.5 + cfg.gravity * dt * dt * n * (n + 1) / 2 / L)
-    np.testing.assert_allclose(tr["pos"][:, 0, 2], expected, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(tr["pos"][:, 0, 2], expected, rtol=0, atol={"f64": 1e-9, "f32": 2e-3}[precision])
     t = tr["t"][-1]  # ... which tends to free fall z0 + g t^2 / 2
     assert tr["pos"][-1, 0, 2] - 0.5 == pytest.approx(0.5 * cfg.gravity * t * t / L, rel=2 * dt / t)
 
 
-def test_resting_block_weight_is_carried_by_the_floor():
-    cfg = SimConfig(sim_time=0.12, settle_time=0.0, record_every=10 ** 6, **QUIET)
+def test_resting_block_weight_is_carried_by_the_floor(precision):
+    cfg = SimConfig(sim_time=0.12, settle_time=0.0, record_every=10 ** 6, precision=precision, **QUIET)
     m = block((1, 3, 3))
     res = simulate([m], cfg)
     z = res.trajectory[0]["pos"][-1, :, 2] * L
@@ -60,9 +70,10 @@ def test_resting_block_weight_is_carried_by_the_floor():
     assert np.ptp(penetration) < 1e-3 * penetration.mean()  # a flat block sinks evenly
 
 
-def test_sliding_block_decelerates_at_mu_k_g():
+def test_sliding_block_decelerates_at_mu_k_g(precision):
     v0 = 0.5
-    cfg = SimConfig(sim_time=0.05, settle_time=0.0, initial_velocity=(v0, 0.0, 0.0), record_every=20, **QUIET)
+    cfg = SimConfig(sim_time=0.05, settle_time=0.0, initial_velocity=(v0, 0.0, 0.0), record_every=20,
+                    precision=precision, **QUIET)
     res = simulate([block((1, 1, 1))], cfg)
     tr = res.trajectory[0]
     x, t = tr["pos"][:, 0, 0] * L, tr["t"]
@@ -75,13 +86,13 @@ def test_sliding_block_decelerates_at_mu_k_g():
     assert abs(v[-1]) < 1e-9  # static friction holds it once stopped
 
 
-def test_cantilever_deflects_as_an_euler_bernoulli_beam():
+def test_cantilever_deflects_as_an_euler_bernoulli_beam(precision):
     beam = block((1, 1, 4), BONE)
     clamp = np.zeros(beam.shape, bool)
     clamp[0, 0, 0] = True
     g = -1.0  # small load: every link stays in Voxelyze's small-angle (linear) regime
     cfg = SimConfig(sim_time=0.25, settle_time=0.0, floor_enabled=False, gravity=g,
-                    actuation_enabled=False, record_every=10 ** 6)
+                    actuation_enabled=False, record_every=10 ** 6, precision=precision)
     res = simulate([beam], cfg, fixed=[clamp])
     dz = (res.trajectory[0]["pos"][-1, :, 2] - 0.5) * L
     EI = CELL_TYPES[BONE].youngs_modulus * L ** 4 / 12
@@ -95,16 +106,19 @@ def test_cantilever_deflects_as_an_euler_bernoulli_beam():
     np.testing.assert_allclose(dz[1:], deflection(xs), rtol=5e-3)
 
 
-def test_momentum_is_conserved_without_floor_and_gravity():
+def test_momentum_is_conserved_without_floor_and_gravity(precision):
     cfg = SimConfig(sim_time=0.08, settle_time=0.0, floor_enabled=False, gravity_enabled=False,
-                    slow_damping=0.0, record_every=10 ** 6)
+                    slow_damping=0.0, record_every=10 ** 6, precision=precision)
     res = simulate([walker()], cfg)
     pos = res.trajectory[0]["pos"]
     moved = np.abs(pos[-1] - pos[0]).max()
     assert moved > 0.01  # the muscles did work...
+    # ...but internal forces cannot move the centre of mass (in f32: by the rounding of each
+    # voxel's momentum, far below the walker's 0.01-0.1 voxel lengths of motion)
+    tol = {"f64": 1e-9, "f32": 1e-4}[precision]
     drift = np.abs(pos[-1].mean(axis=0) - pos[0].mean(axis=0)).max()
-    assert drift < 1e-9  # ...but internal forces cannot move the centre of mass
-    assert res.distance[0] < 1e-9
+    assert drift < tol
+    assert res.distance[0] < tol
 
 
 # --- the engine's promises -------------------------------------------------------------------
@@ -112,41 +126,43 @@ def test_momentum_is_conserved_without_floor_and_gravity():
 SHORT = SimConfig.paper_3d(sim_time=0.06, settle_time=0.01)
 
 
-def test_repeat_runs_are_bit_identical():
+def test_repeat_runs_are_bit_identical(precision):
     bodies = [walker(), block((2, 2, 3), MUSCLE)]
-    a = simulate(bodies, replace(SHORT, record_every=200))
-    b = simulate(bodies, replace(SHORT, record_every=200))
+    a = simulate(bodies, replace(SHORT, record_every=200, precision=precision))
+    b = simulate(bodies, replace(SHORT, record_every=200, precision=precision))
     assert np.array_equal(a.distance, b.distance) and np.array_equal(a.fitness, b.fitness)
     for ta, tb in zip(a.trajectory, b.trajectory):
         assert np.array_equal(ta["pos"], tb["pos"])
 
 
-def test_a_robot_does_not_depend_on_its_batch_mates():
-    alone = simulate([walker()], SHORT)
-    crowd = simulate([block((3, 3, 3), BONE), walker(), np.zeros((1, 2, 2), np.uint8), block((1, 1, 1))], SHORT)
+def test_a_robot_does_not_depend_on_its_batch_mates(precision):
+    cfg = replace(SHORT, precision=precision)
+    alone = simulate([walker()], cfg)
+    crowd = simulate([block((3, 3, 3), BONE), walker(), np.zeros((1, 2, 2), np.uint8), block((1, 1, 1))], cfg)
     assert crowd.distance[1] == alone.distance[0]
     assert crowd.steps[1] == alone.steps[0]
 
 
-def test_a_batch_runs_on_a_larger_engine_already_built_with_the_same_numbers(monkeypatch):
+def test_a_batch_runs_on_a_larger_engine_already_built_with_the_same_numbers(monkeypatch, precision):
     from softregen.sim import api
 
-    alone = simulate([walker()], SHORT)
+    cfg = replace(SHORT, precision=precision)
+    alone = simulate([walker()], cfg)
     monkeypatch.setattr(api, "_ENGINES", {})  # a fresh process, as far as engines go
     big = [block((9, 9, 9)) for _ in range(6)]  # 4374 voxels: more than the smallest engine holds
-    simulate(big, replace(SHORT, sim_time=0.011))
+    simulate(big, replace(cfg, sim_time=0.011))
     assert len(api._ENGINES) == 1
-    again = simulate([walker()], SHORT)
+    again = simulate([walker()], cfg)
     assert len(api._ENGINES) == 1  # reused, not a smaller engine compiled
     assert again.distance[0] == alone.distance[0] and again.steps[0] == alone.steps[0]
 
 
-def test_both_drivers_give_the_same_numbers():
+def test_both_drivers_give_the_same_numbers(precision):
     # one robot per thread for many steps (CPU default) and one step of the whole batch at a
     # time (GPU default) run the same functions in the same order per robot
     bodies = [walker(), block((3, 3, 3), BONE), block((1, 1, 1)), np.zeros((1, 2, 2), np.uint8),
               block((2, 2, 3), MUSCLE)]
-    cfg = replace(SHORT, record_every=150)
+    cfg = replace(SHORT, record_every=150, precision=precision)
     a = simulate(bodies, cfg, driver="robot")
     b = simulate(bodies, cfg, driver="batch")
     assert np.array_equal(a.distance, b.distance) and np.array_equal(a.steps, b.steps)
@@ -170,6 +186,25 @@ def test_time_step_and_step_count_follow_voxelyze():
     dt = 0.9 / (2 * 3.1415926 * np.sqrt(5e7 * L / MASS))  # Voxelyze: DtFrac / (2 pi sqrt(k / m))
     assert res.dt[0] == pytest.approx(dt, rel=1e-12)
     assert res.steps[0] == int(np.floor(0.01 / dt)) + 1  # runs while t <= sim_time
+
+
+def test_the_engines_agree_to_float32_rounding_and_keep_their_own_sizes():
+    # the fast engine is the reference one in float32: a short run of a moving body agrees to
+    # a small fraction of its motion; each precision builds its own engine
+    from softregen.sim import api
+
+    bodies = [walker(), block((2, 2, 3), MUSCLE), block((1, 3, 3), BONE)]
+    a = simulate(bodies, replace(SHORT, record_every=10 ** 6))
+    b = simulate(bodies, replace(SHORT, record_every=10 ** 6, precision="f32"))
+    assert a.config.precision == "f64" and b.config.precision == "f32"
+    assert np.array_equal(a.steps, b.steps) and np.array_equal(a.dt, b.dt)
+    assert a.distance[0] > 1e-3 and not b.diverged.any()
+    np.testing.assert_allclose(b.distance, a.distance, rtol=1e-2, atol=1e-5)
+    for ta, tb in zip(a.trajectory, b.trajectory):
+        assert np.abs(ta["pos"] - tb["pos"]).max() < 1e-3  # voxel lengths
+    assert {k[0] for k in api._ENGINES} >= {"f64", "f32"}
+    with pytest.raises(ValueError, match="precision"):
+        SimConfig(precision="f16")
 
 
 def test_empty_single_and_disconnected_robots():
@@ -254,3 +289,4 @@ def test_presets_hold_the_paper_settings():
     assert (p2.sim_time, p2.settle_time, p2.voxel_cost) == (1.25, 1.0, 0.0)
     assert p3.gravity == -27.468 and p3.dt_frac == 0.9 and p3.self_collision
     assert (p3.bond_damping, p3.collision_damping, p3.slow_damping) == (1.0, 0.8, 0.001)
+    assert p3.precision == p2.precision == "f64"  # the reference engine unless asked

@@ -27,18 +27,20 @@ def _subset(name, ids):
 
 
 @pytest.mark.slow
-def test_small_3d_walkers_travel_as_far_as_in_voxelyze():
+@pytest.mark.parametrize("precision", ["f64", "f32"])
+def test_small_3d_walkers_travel_as_far_as_in_voxelyze(precision):
     # three small bodies of the 3D legged file that move far (16-25 voxels, 4-15 voxel lengths)
     bodies, theirs = _subset("3d_legged", ["3d-legged-11-039", "3d-legged-11-005", "3d-legged-11-001"])
-    res = simulate(bodies, SimConfig.paper_3d())
+    res = simulate(bodies, SimConfig.paper_3d(precision=precision))
     assert not res.diverged.any()
     np.testing.assert_allclose(res.distance, theirs, rtol=0.15)
 
 
 @pytest.mark.slow
-def test_a_2d_sheet_travels_as_far_as_in_voxelyze():
+@pytest.mark.parametrize("precision", ["f64", "f32"])
+def test_a_2d_sheet_travels_as_far_as_in_voxelyze(precision):
     bodies, theirs = _subset("2d_legged", ["2d-legged-21-037"])
-    res = simulate(bodies, SimConfig.paper_2d(settle_early=True))
+    res = simulate(bodies, SimConfig.paper_2d(settle_early=True, precision=precision))
     np.testing.assert_allclose(res.distance, theirs, rtol=0.15)
 
 
@@ -68,8 +70,9 @@ def test_fidelity_figures_are_spearman_and_top_half_median_error():
 
 
 def test_compare_runs_a_reference_file_as_one_batch():
-    from softregen.sim.reference import compare
+    from softregen.sim.reference import TARGETS, compare
 
     out = compare("2d_legged", limit=2, sim_time=0.05, settle_time=0.01)
     assert out["robots"] == 2 and len(out["per_robot"]) == 2 and out["diverged"] == 0
-    assert {"spearman", "median_rel_err", "pass", "wall_s"} <= set(out)
+    assert {"spearman", "median_rel_err", "pass", "wall_s"} <= set(out) and out["precision"] == "f64"
+    assert set(TARGETS) == {"f64", "f32"} and TARGETS["f32"] == (0.99, 0.01)  # the fast engine's bar is higher

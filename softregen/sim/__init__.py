@@ -15,6 +15,9 @@ the time step is 0.9 / (2 pi sqrt(max E_link L / m)) per robot. Against Voxelyze
 results for the reference robots the distances agree to a median of ~1e-6 relative
 (``bench/sim_fidelity.py``); only chaotic bodies differ, from rounding.
 
+``SimConfig(precision="f32")`` runs a float32 engine with the same physics, a little faster;
+the float64 one is the reference and the default.
+
 Modules: ``config`` (SimConfig and the paper presets), ``layout`` (packing a batch of
 morphologies into flat voxel and link arrays), ``kernels`` and ``lanes`` (the taichi step:
 links in SIMD packets, then voxels, then per-robot bookkeeping), ``api`` (``simulate`` and

@@ -13,10 +13,10 @@ import numpy as np
 
 from ..morphology import MorphologyError, validate_batch
 from .config import SimConfig
-from .layout import LANES, pack
+from .layout import PRECISIONS, pack
 
 _STATE = {"arch": None}
-_ENGINES: dict = {}  # capacity bucket -> Engine (its kernels compile once)
+_ENGINES: dict = {}  # (precision, capacity bucket) -> Engine (its kernels compile once)
 
 
 @dataclass
@@ -69,7 +69,7 @@ def _bucket(n: int, lo: int) -> int:
     return max(lo, 1 << max(0, int(n - 1).bit_length()))
 
 
-def _engine(batch):
+def _engine(batch, precision: str = "f64"):
     """An Engine with room for the batch: the smallest one already built that fits (and is
     not 16 times larger: loading copies an engine's whole fields), else a new one.
 
@@ -81,23 +81,25 @@ def _engine(batch):
     """
     from .kernels import Engine
 
+    LANES = PRECISIONS[precision]
+
     def fits(key):
-        r, v, links, surface = key
-        return (batch.n_robots <= r and batch.n_voxels <= v and batch.n_links + LANES <= links
+        p, r, v, links, surface = key
+        return (p == precision and batch.n_robots <= r and batch.n_voxels <= v and batch.n_links + LANES <= links
                 and len(batch.surf_list) <= surface)
 
     robots, voxels = _bucket(batch.n_robots, 64), _bucket(batch.n_voxels, 4096)
-    built = sorted((k for k in _ENGINES if fits(k) and k[0] * k[1] <= 16 * robots * voxels),
-                   key=lambda k: (k[0] * k[1], k))
+    built = sorted((k for k in _ENGINES if fits(k) and k[1] * k[2] <= 16 * robots * voxels),
+                   key=lambda k: (k[1] * k[2], k))
     if built:
         return _ENGINES[built[0]]
     # a voxel owns at most its three positive-side links; each robot pads each axis to whole
     # packets; one zero packet more, which missing links read
     links = 3 * voxels + 3 * (LANES - 1) * robots + LANES
     links += -links % LANES
-    key = (robots, voxels, links, voxels)
+    key = (precision, robots, voxels, links, voxels)
     assert fits(key)
-    _ENGINES[key] = Engine(*key)
+    _ENGINES[key] = Engine(*key[1:], precision=precision)
     return _ENGINES[key]
 
 
@@ -130,6 +132,13 @@ def simulate(morphologies, config: SimConfig | None = None, *, fixed=None, drive
     ``"batch"`` (one step of the whole batch at a time, parallel over links and voxels, the
     default on GPU); both give the same numbers.
 
+    ``config.precision`` picks the engine: ``"f64"`` (the default) is the reference, the engine
+    every cached result of the package was made with; ``"f32"`` keeps voxel and link state in
+    float32 and steps links in packets of 8, for about 1.2x the speed on an AVX2 CPU
+    (``bench/sim_throughput.py``). Both take the same time steps; their distances agree to
+    float32 rounding on a steady body and differ like any two runs on a chaotic one
+    (``bench/sim_fidelity.py`` compares both with Voxelyze).
+
     Deliberate differences from Voxelyze: a robot without any link (lone voxels) steps with
     k = E L like any other rather than Voxelyze's k = E, which would make its step 30x
     shorter; with ``config.settle_early`` a robot at rest before the settle time jumps its
@@ -157,14 +166,14 @@ def simulate(morphologies, config: SimConfig | None = None, *, fixed=None, drive
 
         from .kernels import MAX_CANDIDATES, load
 
-        engine = _engine(batch)
+        engine = _engine(batch, config.precision)
         load(engine, batch, config)
         frames, times = [], []
 
         def snapshot():
             pose = engine.pose.to_numpy()  # two copies: each robot's current one is steps % 2
             current = engine.r_steps.to_numpy()[batch.robot] & 1
-            frames.append(pose[current, np.arange(batch.n_voxels), :3])
+            frames.append(pose[current, np.arange(batch.n_voxels), :3].astype(np.float64))
             times.append(engine.r_t.to_numpy()[:R])
 
         if config.record_every:

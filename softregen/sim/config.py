@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields, replace
 
+PRECISIONS = ("f64", "f32")  # the reference engine and the fast one
+
 
 @dataclass(frozen=True)
 class SimConfig:
@@ -48,6 +50,7 @@ class SimConfig:
     dt_per_robot: bool = True  # each robot its own dt (True) or the batch's smallest (False)
     divergence_strain: float = 100.0  # an axial strain above this marks the robot diverged
     record_every: int = 0  # record voxel positions every N steps (0: no trajectory)
+    precision: str = "f64"  # "f64": the reference engine; "f32": the fast one (float32 voxels and links, 8-wide packets)
 
     # --- optional shortcut -------------------------------------------------------------------------
     settle_early: bool = False  # end settling once a robot is at rest (see simulate docs)
@@ -85,5 +88,7 @@ class SimConfig:
             raise ValueError("voxel_size and temp_period must be > 0, dt_frac in (0, 1.5]")
         if self.record_every < 0:
             raise ValueError("record_every must be >= 0")
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"SimConfig.precision={self.precision!r}; use one of {', '.join(PRECISIONS)}")
         if self.collision_horizon < 1:
             raise ValueError("collision_horizon must be >= 1 voxel size")

@@ -15,18 +15,24 @@ Two drivers run these: ``Engine.run`` steps each robot in one thread for many st
 CPU default), ``Engine.step`` one step of the whole batch with parallel loops over links,
 voxels and robots (for GPUs).
 
+Two precisions (``SimConfig.precision``): "f64", the reference, and "f32", voxel and link state
+and maths in float32 with links in packets of 8 instead of 4; per-robot time keeping is
+float64 in both, so both take the same steps. One set of functions serves both: the kernels
+compile with taichi's default float type set to the engine's (``default_fp``).
+
 No step uses float atomics, so results are bit-identical for the same inputs, machine and
 thread count, whatever else is in the batch. The equations are those of the Voxelyze build
 the paper ran (evosoro's fork of Voxelyze 0.9: VXS_BondInternal, VXS_Voxel,
 VXS_BondCollision, VX_Sim), re-derived and written afresh.
 """
 
+import contextlib
+
 import numpy as np
 import taichi as ti
 
 from . import lanes as lanes_
-from .lanes import lanes
-from .layout import LANES, NEARBY_INDEX
+from .layout import NEARBY_INDEX, PRECISIONS
 
 # Voxelyze's numeric constants (PREC_MED build): small-angle bond thresholds and friends.
 SMALL_ANGLE_RAD = 1.732e-2
@@ -41,6 +47,8 @@ DISCARD_ANGLE_RAD = 1e-7
 COS_DISCARD = float(np.cos(PI_VX - DISCARD_ANGLE_RAD))
 TWO_PI_F32 = float(2 * np.float32(3.1415926))  # Voxelyze actuates with sin(2*3.1415926f*t/T)
 
+# below this |q|^2 - 1 a quaternion is renormalised by the second-order series (error ~e^3)
+RENORM_SERIES = {"f64": 1e-9, "f32": 1e-3}
 MAX_CANDIDATES = 64  # self-collision partners kept per voxel
 WORKERS = 8192  # iterations of Engine.run's parallel loop (enough for taichi to use 16 threads)
 
@@ -49,41 +57,78 @@ P_L, P_G, P_ZB, P_ZC, P_ZS, P_TEMP_AMP, P_PERIOD, P_SETTLE, P_TEND, P_MAXS, P_MI
     P_FLOOR, P_SELFCOL, P_ACT, P_HORIZON, P_DIVSTRAIN, P_REST_SPEED, P_REST_TIME, P_SETTLE_EARLY = range(19)
 N_PARAMS = 19
 
-vec3 = ti.types.vector(3, ti.f64)
-vec4 = ti.types.vector(4, ti.f64)
-vec5 = ti.types.vector(5, ti.f64)
+vec3d = ti.types.vector(3, ti.f64)  # per-robot quantities stay f64 in both precisions
+vec5d = ti.types.vector(5, ti.f64)
 
 
 # --- helpers (quaternions are w, x, y, z, as Voxelyze's CQuat; lane-parallel ones in lanes.py)
 
 @ti.func
 def qmul(a, b):
-    return vec4(a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
-                a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
-                a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
-                a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0])
+    return ti.Vector([a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+                      a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+                      a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
+                      a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0]])
 
 
 @ti.func
-def is_finite(x: ti.f64) -> ti.i32:
-    # bit test, because fast-math may fold isnan/isinf away
-    return ti.i32((ti.bit_cast(x, ti.u64) >> ti.u64(52)) & ti.u64(0x7FF) != ti.u64(0x7FF))
+def is_finite(x, fp: ti.template()) -> ti.i32:
+    """x (of type fp) is neither inf nor NaN: a bit test of the exponent, because fast-math
+    may fold isnan/isinf away."""
+    ok = 0
+    if ti.static(fp == ti.f64):
+        ok = ti.i32((ti.bit_cast(x, ti.u64) >> ti.u64(52)) & ti.u64(0x7FF) != ti.u64(0x7FF))
+    else:
+        ok = ti.i32((ti.bit_cast(x, ti.u32) >> ti.u32(23)) & ti.u32(0xFF) != ti.u32(0xFF))
+    return ok
+
+
+@contextlib.contextmanager
+def default_fp(fp):
+    """Compile in this block with taichi's default float type ``fp``: literals in the kernels
+    take the type of the engine's own fields (``ti.init`` fixes f64 for the process)."""
+    from taichi.lang import impl
+
+    runtime = impl.get_runtime()
+    old, runtime.default_fp = runtime.default_fp, fp
+    try:
+        yield
+    finally:
+        runtime.default_fp = old
 
 
 @ti.data_oriented
 class Engine:
     """Fields sized for up to ``cap_robots`` robots, ``cap_voxels`` voxels and ``cap_links`` links.
 
-    Kernels compile once per Engine; ``simulate`` keeps one Engine per capacity bucket.
+    ``precision`` (SimConfig.precision): "f64", the reference engine, with links in packets
+    of 4 (one AVX2 register of float64); or "f32", voxel and link state and maths in
+    float32, links in packets of 8. Voxels are integrated one at a time in both (8-wide voxel
+    packets measured slower: gathering each lane's link ends costs more than the maths
+    saves). Per-robot bookkeeping (time, time step, centre of mass, actuation phase) is
+    float64 in both.
+
+    Kernels compile once per Engine; ``simulate`` keeps one Engine per precision and capacity
+    bucket.
     """
 
-    def __init__(self, cap_robots: int, cap_voxels: int, cap_links: int, cap_surface: int):
+    def __init__(self, cap_robots: int, cap_voxels: int, cap_links: int, cap_surface: int,
+                 precision: str = "f64"):
         self.cap_robots, self.cap_voxels, self.cap_links, self.cap_surface = cap_robots, cap_voxels, cap_links, cap_surface
+        self.precision = precision
+        self.W = PRECISIONS[precision]  # links per packet (and voxels per packet in f32)
+        self.fp = fp = ti.f64 if precision == "f64" else ti.f32
+        self.lanes = ti.types.vector(self.W, fp)
+        self.vec3 = ti.types.vector(3, fp)
+        self.vec4 = ti.types.vector(4, fp)
+        LANES = self.W
         f64, i32 = ti.f64, ti.i32
         self.n = ti.field(i32, shape=4)  # robots, voxels, links, surface voxels
         self.params = ti.field(f64, shape=N_PARAMS)
-        self.mat = ti.field(f64, shape=(5, 13))  # per cell type, see _tables
-        self.pair = ti.field(f64, shape=(25, 18))  # per material pair, see _tables
+        # the same numbers in the engine's precision, for the link and voxel maths
+        self.fparams = self.params if fp == f64 else ti.field(fp, shape=N_PARAMS)
+        self.mat = ti.field(fp, shape=(5, 13))  # per cell type, see _tables
+        self.pair = ti.field(fp, shape=(25, 18))  # per material pair, see _tables
         self.nearby_index = ti.field(i32, shape=(7, 7, 7))
 
         # robots
@@ -116,9 +161,9 @@ class Engine:
         self.v_nearby = ti.field(ti.u64, shape=cap_voxels)
         # position (3), quaternion w,x,y,z (4), rest size; two copies, read and written in turn:
         # a robot's step reads copy (steps taken % 2) and writes the other
-        self.pose = ti.Vector.field(8, f64, shape=(2, cap_voxels))
-        self.linmom = ti.Vector.field(3, f64, shape=cap_voxels)
-        self.angmom = ti.Vector.field(3, f64, shape=cap_voxels)
+        self.pose = ti.Vector.field(8, fp, shape=(2, cap_voxels))
+        self.linmom = ti.Vector.field(3, fp, shape=cap_voxels)
+        self.angmom = ti.Vector.field(3, fp, shape=cap_voxels)
         self.v_ncand = ti.field(i32, shape=cap_voxels)
         self.v_cand = ti.field(i32, shape=(cap_voxels, MAX_CANDIDATES))
         self.surf_list = ti.field(i32, shape=cap_surface)
@@ -133,29 +178,46 @@ class Engine:
         self.r_order = ti.field(i32, shape=cap_robots)  # robots by decreasing work (run)
         self.queue = ti.field(i32, shape=())  # next entry of r_order to hand out (run)
         # the link's material-pair constants (pair[., 0:10]), packet by packet: [packet, constant][lane]
-        self.l_con = ti.Vector.field(LANES, f64, shape=(cap_links // LANES, 10))
+        self.l_con = ti.Vector.field(LANES, fp, shape=(cap_links // LANES, 10))
         self.l_small = ti.field(i32, shape=cap_links)
         # last Pos2, Angle1, Angle2 of each link (bond damping), packet by packet: [packet, component][lane]
-        self.l_last = ti.Vector.field(LANES, f64, shape=(cap_links // LANES, 9))
+        self.l_last = ti.Vector.field(LANES, fp, shape=(cap_links // LANES, 9))
         # force on voxel 1 (minus that on voxel 2) and the moments on 1 and 2, packet by packet
-        self.l_out = ti.Vector.field(LANES, f64, shape=(cap_links // LANES, 9))
+        self.l_out = ti.Vector.field(LANES, fp, shape=(cap_links // LANES, 9))
 
         self.nearby_index.from_numpy(NEARBY_INDEX)
 
+    # the kernels compile on their first call, with literals in the engine's precision
+    def reset_state(self):
+        with default_fp(self.fp):
+            self._reset_state()
+
+    def step(self):
+        """One step of every active robot, parallel over links, then voxels, then robots (for
+        wide devices: a GPU runs thousands of links at once)."""
+        with default_fp(self.fp):
+            self._step()
+
+    def run(self, n_steps: int):
+        """Up to n_steps steps of every active robot, one robot per thread (for CPUs); see _run."""
+        with default_fp(self.fp):
+            self._run(n_steps)
+
     # ------------------------------------------------------------------------------------------
     @ti.kernel
-    def reset_state(self):
+    def _reset_state(self):
         L = self.params[P_L]
+        W = ti.static(self.W)
         for i in range(self.n[1]):
-            self.linmom[i] = vec3(0.0, 0.0, 0.0)
-            self.angmom[i] = vec3(0.0, 0.0, 0.0)
+            self.linmom[i] = self.vec3(0.0, 0.0, 0.0)
+            self.angmom[i] = self.vec3(0.0, 0.0, 0.0)
             self.v_ncand[i] = 0
         for c in range(9):
-            self.l_out[self.n[2] // LANES, c] = lanes(0.0)
+            self.l_out[self.n[2] // W, c] = self.lanes(0.0)
         for l in range(self.n[2]):
             self.l_small[l] = 1
             for c in ti.static(range(9)):
-                self.l_last[l // LANES, c][l % LANES] = 0.0
+                self.l_last[l // W, c][l % W] = 0.0
         for r in range(self.n[0]):
             self.r_t[r] = 0.0
             self.r_active[r] = ti.i32(self.r_vcount[r] > 0)
@@ -166,33 +228,33 @@ class Engine:
             self.r_maxdisp[r] = 1e30  # forces a candidate rebuild before the first step
             self.r_overflow[r] = 0
             self.r_rest[r] = 0.0
-            self.r_ini_cm[r] = vec3(0.0, 0.0, 0.0)
+            self.r_ini_cm[r] = vec3d(0.0, 0.0, 0.0)
             self.r_cm[r] = self._centre_of_mass(r)
             if self.r_active[r]:
                 self._prepare(r, L)
 
     # ------------------------------------------------------------------------------------------
     @ti.kernel
-    def step(self):
-        """One step of every active robot, parallel over links, then voxels, then robots (for
-        wide devices: a GPU runs thousands of links at once)."""
+    def _step(self):
         L = self.params[P_L]
+        Lf = self.fparams[P_L]
+        W = ti.static(self.W)
         # 1. links (Voxelyze CVXS_BondInternal::CalcLinForce + AddDampForces), packet by packet
-        for k in range(self.n[2] // LANES):
-            self._link_packet_any(k, ti.max(self.l_robot[k * LANES], 0), L, False)
+        for k in range(self.n[2] // W):
+            self._link_packet(k, ti.max(self.l_robot[k * W], 0), Lf, False)
         # 2. voxels (Voxelyze CVXS_Voxel::EulerStep); contacts read the positions before the
         # step, so the new poses go to the other copy of pose
         for i in range(self.n[1]):
             r = self.v_robot[i]
             if self.r_active[r] and self.r_diverged[r] == 0:
-                self._voxel(i, r, L)
+                self._voxel(i, r, Lf)
         # 3. per robot, after integration
         for r in range(self.n[0]):
             if self.r_active[r]:
                 self._finish(r, L, self._stats(r))
 
     @ti.kernel
-    def run(self, n_steps: ti.i32):
+    def _run(self, n_steps: ti.i32):
         """Up to n_steps steps of every active robot, one robot per thread (for CPUs: a robot's
         voxels and links stay in that core's cache, and there is one launch per n_steps).
 
@@ -200,6 +262,7 @@ class Engine:
         numbers; robots go out longest first so that the cores finish together.
         """
         L = self.params[P_L]
+        Lf = self.fparams[P_L]
         self.queue[None] = 0
         # Taichi gives a CPU range-for of a few hundred iterations to one thread, so the loop
         # runs over many more "workers" than robots, each taking the next robot from a shared
@@ -214,26 +277,16 @@ class Engine:
                 for _ in range(n_steps):
                     if self.r_active[r]:
                         for k in range(self.r_pstart[r], self.r_pstart[r] + self.r_pcount[r]):
-                            self._link_packet_any(k, r, L, True)
-                        stats = vec5(0.0, 0.0, 0.0, 0.0, 0.0)
+                            self._link_packet(k, r, Lf, True)
+                        stats = vec5d(0.0, 0.0, 0.0, 0.0, 0.0)
                         if self.r_diverged[r] == 0:
                             s = self.r_vstart[r]
                             for i in range(s, s + self.r_vcount[r]):
-                                st = self._voxel(i, r, L)
+                                st = self._voxel(i, r, Lf)
                                 for c in ti.static(range(4)):
                                     stats[c] += st[c]
                                 stats[4] = ti.max(stats[4], st[4])
                         self._finish(r, L, stats)
-
-    @ti.func
-    def _link_packet_any(self, k, r, L, whole: ti.template()):
-        axis = self.p_axis[k]
-        if axis == 0:
-            self._link_packet(k, 0, r, L, whole)
-        elif axis == 1:
-            self._link_packet(k, 1, r, L, whole)
-        else:
-            self._link_packet(k, 2, r, L, whole)
 
     @ti.func
     def _stats(self, r):
@@ -241,16 +294,16 @@ class Engine:
         new positions, total mass, and the largest squared speed."""
         s = self.r_vstart[r]
         new = (self.r_steps[r] + 1) & 1
-        stats = vec5(0.0, 0.0, 0.0, 0.0, 0.0)
+        stats = vec5d(0.0, 0.0, 0.0, 0.0, 0.0)
         for k in range(self.r_vcount[r]):
             mat = self.v_mat[s + k]
             mass = self.mat[mat, 6]
             v = self.linmom[s + k] * self.mat[mat, 11]
             pos = self.pose[new, s + k]
             for c in ti.static(range(3)):
-                stats[c] += pos[c] * mass
-            stats[3] += mass
-            stats[4] = ti.max(stats[4], v.dot(v))
+                stats[c] += ti.cast(pos[c] * mass, ti.f64)
+            stats[3] += ti.cast(mass, ti.f64)
+            stats[4] = ti.max(stats[4], ti.cast(v.dot(v), ti.f64))
         return stats
 
     @ti.func
@@ -265,11 +318,12 @@ class Engine:
                 self.r_t[r] = t
                 self.r_steps[r] += 1  # the new poses become current
                 # the centre of mass and the fastest voxel (Voxelyze UpdateStats)
-                cm = vec3(stats[0], stats[1], stats[2]) / stats[3]
+                cm = vec3d(stats[0], stats[1], stats[2]) / stats[3]
                 vmax2 = stats[4]
                 self.r_cm[r] = cm
                 self.r_maxvel[r] = ti.sqrt(vmax2)
-                if not (is_finite(cm[0]) and is_finite(cm[1]) and is_finite(cm[2]) and is_finite(vmax2)):
+                if not (is_finite(cm[0], ti.f64) and is_finite(cm[1], ti.f64) and is_finite(cm[2], ti.f64)
+                        and is_finite(vmax2, ti.f64)):
                     self.r_diverged[r] = 1
                     self.r_active[r] = 0
                 elif t > self.params[P_TEND]:
@@ -280,7 +334,7 @@ class Engine:
                     if ti.sqrt(vmax2) < self.params[P_REST_SPEED]:
                         self.r_rest[r] += self.r_dt[r]
                     else:
-                        self.r_rest[r] = 0.0
+                        self.r_rest[r] = ti.f64(0.0)
                     if self.r_rest[r] >= self.params[P_REST_TIME] and t < self.params[P_SETTLE]:
                         self.r_t[r] = self.params[P_SETTLE]
                 if self.r_active[r]:
@@ -290,7 +344,7 @@ class Engine:
     def _prepare(self, r, L):
         """What Voxelyze does at the start of a step, before integrating (TimeStep, UpdateCollisions)."""
         t = self.r_t[r]
-        act = 0.0  # Voxelyze: CTE * TempAmplitude * sin(2 pi t / period) once t >= settle time
+        act = ti.f64(0.0)  # Voxelyze: CTE * TempAmplitude * sin(2 pi t / period) once t >= settle time
         if self.params[P_ACT] > 0 and t >= self.params[P_SETTLE]:
             act = self.params[P_TEMP_AMP] * ti.sin(TWO_PI_F32 * (t / self.params[P_PERIOD]))
         self.r_act[r] = act
@@ -300,10 +354,10 @@ class Engine:
         if self.params[P_SELFCOL] > 0:
             # rebuild the contact lists once the fastest voxel may have moved (horizon - 1) / 2
             # voxel sizes since the last rebuild (Voxelyze's collision horizon)
-            dt_prev = self.r_dt[r] if self.r_steps[r] > 0 else 0.0
+            dt_prev = self.r_dt[r] if self.r_steps[r] > 0 else ti.f64(0.0)
             self.r_maxdisp[r] += ti.abs(self.r_maxvel[r] * dt_prev / L)
-            if self.r_maxdisp[r] > (self.params[P_HORIZON] - 1.0) / 2:
-                self.r_maxdisp[r] = 0.0
+            if self.r_maxdisp[r] > (self.params[P_HORIZON] - ti.f64(1.0)) / 2:
+                self.r_maxdisp[r] = ti.f64(0.0)
                 self._candidates(r, L)
 
     @ti.func
@@ -354,18 +408,18 @@ class Engine:
     @ti.func
     def _centre_of_mass(self, r):
         s = self.r_vstart[r]
-        total = 0.0
-        cm = vec3(0.0, 0.0, 0.0)
+        total = ti.f64(0.0)
+        cm = vec3d(0.0, 0.0, 0.0)
         for k in range(self.r_vcount[r]):
             mass = self.mat[self.v_mat[s + k], 6]
-            cm += self.pose[0, s + k].xyz * mass
-            total += mass
+            cm += ti.cast(self.pose[0, s + k].xyz * mass, ti.f64)
+            total += ti.cast(mass, ti.f64)
         if total > 0:
             cm /= total
         return cm
 
     @ti.func
-    def _link_packet(self, k, axis: ti.template(), r, L, whole: ti.template()):
+    def _link_packet(self, k, r, L, whole: ti.template()):
         """LANES links at once (see lanes.py): beam forces and moments on both voxels.
 
         Every link of a packet belongs to robot r (the layout packs them so). ``whole``: the
@@ -373,8 +427,9 @@ class Engine:
         The packet is straight-line code (gathers, selects, few branches) so that LLVM can turn
         it into SIMD; dummy lanes (padding: the robot's first voxel twice) compute harmless values.
         """
-        W = ti.static(LANES)
+        W = ti.static(self.W)
         base = k * W
+        axis = self.p_axis[k]
         rob = ti.Vector([self.l_robot[base + j] for j in ti.static(range(W))], dt=ti.i32)
         act = rob >= 0
         if ti.static(not whole):
@@ -383,10 +438,10 @@ class Engine:
             par = self.r_steps[r] & 1
             va = [self.pose[par, self.l_a[base + j]] for j in ti.static(range(W))]
             vb = [self.pose[par, self.l_b[base + j]] for j in ti.static(range(W))]
-            pa = [lanes([va[j][c] for j in ti.static(range(W))]) for c in ti.static(range(8))]
-            pb = [lanes([vb[j][c] for j in ti.static(range(W))]) for c in ti.static(range(8))]
+            pa = [self.lanes([va[j][c] for j in ti.static(range(W))]) for c in ti.static(range(8))]
+            pb = [self.lanes([vb[j][c] for j in ti.static(range(W))]) for c in ti.static(range(8))]
             con = [self.l_con[k, c] for c in ti.static(range(10))]
-            inv_dt = lanes(self.r_inv_dt[r])
+            inv_dt = self.lanes(self.r_inv_dt[r])
             damp = self.r_steps[r] > 0
             small = ti.Vector([self.l_small[base + j] for j in ti.static(range(W))], dt=ti.i32)
 
@@ -409,7 +464,7 @@ class Engine:
             small = ti.select(to_small, 1, ti.select(to_large, 0, small))
 
             # small-angle formula: the link frame is voxel 1's, so its end rotation is zero
-            A1x, A1y, A1z = lanes(0.0), lanes(0.0), lanes(0.0)
+            A1x, A1y, A1z = self.lanes(0.0), self.lanes(0.0), self.lanes(0.0)
             A2x, A2y, A2z = lanes_.small_rotation_vector(nq2)
             P0, P1, P2 = px - nom, p[1], p[2]  # voxel 2's displacement from rest, link frame
             r0, r1, r2, r3 = q1[0], -q1[1], -q1[2], -q1[3]  # world (axis-permuted) -> link frame
@@ -417,8 +472,8 @@ class Engine:
                 # large-angle formula: the link frame follows the line between the voxels
                 align = lanes_.from_angle_to_pos_x(p, SMALL_ANGLE_RAD, COS_DISCARD)
                 tr = lanes_.qmul(align, (q1[0], -q1[1], -q1[2], -q1[3]))
-                a1 = lanes_.rotation_vector(align, SLTHRESH_ACOS2SQRT)
-                a2 = lanes_.rotation_vector(lanes_.qmul(tr, q2), SLTHRESH_ACOS2SQRT)
+                a1 = lanes_.rotation_vector(align, SLTHRESH_ACOS2SQRT, W)
+                a2 = lanes_.rotation_vector(lanes_.qmul(tr, q2), SLTHRESH_ACOS2SQRT, W)
                 length = ti.sqrt(rel[0] * rel[0] + rel[1] * rel[1] + rel[2] * rel[2])
                 big = small == 0
                 P0 = ti.select(big, length - nom, P0)
@@ -448,8 +503,8 @@ class Engine:
             # it on the step a link changes formula and on the very first step (dt still 0)
             last = [self.l_last[k, c] for c in ti.static(range(9))]
             keep = changed == 0
-            on = ti.cast(keep & damp, ti.f64)
-            zb = 0.5 * self.params[P_ZB]
+            on = ti.cast(keep & damp, self.fp)
+            zb = 0.5 * self.fparams[P_ZB]
             vx, vy, vz = (P0 - last[0]) * inv_dt, (P1 - last[1]) * inv_dt, (P2 - last[2]) * inv_dt
             w1x, w1y, w1z = (A1x - last[3]) * inv_dt, (A1y - last[4]) * inv_dt, (A1z - last[5]) * inv_dt
             w2x, w2y, w2z = (A2x - last[6]) * inv_dt, (A2y - last[7]) * inv_dt, (A2z - last[8]) * inv_dt
@@ -482,40 +537,40 @@ class Engine:
                 self.l_out[k, c] = out[c]
             for j in ti.static(range(W)):
                 self.l_small[base + j] = small[j]
-            bad = (strain > self.params[P_DIVSTRAIN]) & act
+            bad = (strain > self.fparams[P_DIVSTRAIN]) & act
             for j in ti.static(range(W)):
-                if bad[j] or (act[j] and not is_finite(strain[j])):
+                if bad[j] or (act[j] and not is_finite(strain[j], self.fp)):
                     self.r_diverged[r] = 1
 
     @ti.func
     def _voxel(self, i, r, L):
-        """Integrate voxel i of robot r; returns its share of ``_stats``."""
-        dt = self.r_dt[r]
-        t = self.r_t[r]
+        """Integrate voxel i of robot r; returns its share of ``_stats`` (f64)."""
+        W = ti.static(self.W)
+        dt = ti.cast(self.r_dt[r], self.fp)
         m = self.v_mat[i]
         mass, inertia = self.mat[m, 6], self.mat[m, 7]
         c_m, c_i = self.mat[m, 8], self.mat[m, 9]  # 2 sqrt(m E L), 2 sqrt(I E L^3)
         par = self.r_steps[r] & 1
         pose = self.pose[par, i]
         pos = pose.xyz
-        q = vec4(pose[3], pose[4], pose[5], pose[6])
+        q = self.vec4(pose[3], pose[4], pose[5], pose[6])
         scale = pose[7]
         linmom = self.linmom[i]
         vel = linmom * self.mat[m, 11]  # Voxelyze's Vel, as computed at the end of the last step
 
-        F = -self.params[P_ZS] * vel * c_m
-        Mt = vec3(0.0, 0.0, 0.0)
+        F = -self.fparams[P_ZS] * vel * c_m
+        Mt = self.vec3(0.0, 0.0, 0.0)
         slots = self.v_slot[i]
         for s in ti.static(range(6)):  # +x, -x, +y, -y, +z, -z; a missing link reads the zero packet
             l = slots[s]
-            kk, lane = l // LANES, l % LANES
-            f = vec3(self.l_out[kk, 0][lane], self.l_out[kk, 1][lane], self.l_out[kk, 2][lane])
+            kk, lane = l // W, l % W
+            f = self.vec3(self.l_out[kk, 0][lane], self.l_out[kk, 1][lane], self.l_out[kk, 2][lane])
             if ti.static(s % 2 == 0):  # voxel 1 of this link
                 F += f
-                Mt -= vec3(self.l_out[kk, 3][lane], self.l_out[kk, 4][lane], self.l_out[kk, 5][lane])
+                Mt -= self.vec3(self.l_out[kk, 3][lane], self.l_out[kk, 4][lane], self.l_out[kk, 5][lane])
             else:
                 F -= f
-                Mt -= vec3(self.l_out[kk, 6][lane], self.l_out[kk, 7][lane], self.l_out[kk, 8][lane])
+                Mt -= self.vec3(self.l_out[kk, 6][lane], self.l_out[kk, 7][lane], self.l_out[kk, 8][lane])
 
         for c in range(self.v_ncand[i]):  # contacts, partners in ascending order as in Voxelyze
             j = self.v_cand[i, c]
@@ -526,14 +581,14 @@ class Engine:
             if overlap > 0:
                 F += (pos - pj.xyz) / dist * self.pair[m * 5 + self.v_mat[j], 15] * overlap
 
-        F[2] += mass * self.params[P_G]
+        F[2] += mass * self.fparams[P_G]
 
-        if self.params[P_FLOOR] > 0:
+        if self.fparams[P_FLOOR] > 0:
             static = 0
             pen = 0.5 * scale - pos[2]
             if pen > 0:
                 normal = self.mat[m, 10] * pen  # 2 E L * penetration
-                Ff = vec3(0.0, 0.0, normal - self.params[P_ZC] * c_m * vel[2])
+                Ff = self.vec3(0.0, 0.0, normal - self.fparams[P_ZC] * c_m * vel[2])
                 surface_speed = ti.sqrt(vel[0] * vel[0] + vel[1] * vel[1])
                 d_fric = self.mat[m, 5] * normal
                 if vel[0] == 0 and vel[1] == 0:
@@ -555,18 +610,18 @@ class Engine:
         mass_inv, inertia_inv = self.mat[m, 11], self.mat[m, 12]
         angmom = self.angmom[i]
         if self.v_fixed[i]:  # a clamped voxel (Voxelyze fixed region): no motion, no momentum
-            linmom = vec3(0.0, 0.0, 0.0)
-            angmom = vec3(0.0, 0.0, 0.0)
+            linmom = self.vec3(0.0, 0.0, 0.0)
+            angmom = self.vec3(0.0, 0.0, 0.0)
         else:
             linmom += F * dt
             pos += linmom * (dt * mass_inv)
             angmom += Mt * dt
-            angmom *= 1.0 - 10.0 * self.params[P_ZS] * inertia_inv * c_i * dt
+            angmom *= 1.0 - 10.0 * self.fparams[P_ZS] * inertia_inv * c_i * dt
             w = angmom * inertia_inv
-            spin = qmul(0.5 * vec4(0.0, w[0], w[1], w[2]), q)
+            spin = qmul(0.5 * self.vec4(0.0, w[0], w[1], w[2]), q)
             q += spin * dt
             n2 = q[1] * q[1] + q[2] * q[2] + q[3] * q[3] + q[0] * q[0]
-            if ti.abs(n2 - 1.0) < 1e-9:
+            if ti.abs(n2 - 1.0) < RENORM_SERIES[self.precision]:
                 # one step of a rotation moves |q|^2 off 1 by ~(w dt)^2: 1 / sqrt(n2) to
                 # second order (error < 1e-18, below rounding) skips a sqrt and a divide
                 e = n2 - 1.0
@@ -574,23 +629,22 @@ class Engine:
             elif n2 != 0:
                 q *= 1.0 / ti.sqrt(n2)
             if q[0] >= 1.0:
-                q = vec4(1.0, 0.0, 0.0, 0.0)
+                q = self.vec4(1.0, 0.0, 0.0, 0.0)
 
         # rest size: Voxelyze actuates with CTE * T(t) and refuses to grow past max_scale or
         # shrink past min_scale (a voxel then keeps its last size)
         nominal = L
-        new_scale = self.r_act[r] * self.mat[m, 3] * nominal + nominal
-        if new_scale < scale and new_scale < self.params[P_MINS] * nominal:
+        new_scale = ti.cast(self.r_act[r], self.fp) * self.mat[m, 3] * nominal + nominal
+        if new_scale < scale and new_scale < self.fparams[P_MINS] * nominal:
             new_scale = scale
-        if new_scale > scale and new_scale > self.params[P_MAXS] * nominal:
+        if new_scale > scale and new_scale > self.fparams[P_MAXS] * nominal:
             new_scale = scale
 
-        self.pose[1 - par, i] = ti.Vector([pos[0], pos[1], pos[2], q[0], q[1], q[2], q[3], new_scale], dt=ti.f64)
+        self.pose[1 - par, i] = ti.Vector([pos[0], pos[1], pos[2], q[0], q[1], q[2], q[3], new_scale], dt=self.fp)
         self.linmom[i] = linmom
         self.angmom[i] = angmom
         v = linmom * mass_inv
         return ti.Vector([pos[0] * mass, pos[1] * mass, pos[2] * mass, mass, v.dot(v)], dt=ti.f64)
-
 
 # --- host side: tables and loading ----------------------------------------------------------
 
@@ -660,13 +714,17 @@ def _padded(a, n, dtype, fill=0):
 
 def load(engine: Engine, batch, config) -> None:
     """Copy a packed batch and a config into the engine's fields and reset the state."""
+    LANES = engine.W
+    real = np.float64 if engine.precision == "f64" else np.float32  # the engine's float
     mat, pair = _tables(config)
-    engine.mat.from_numpy(mat)
-    engine.pair.from_numpy(pair)
+    engine.mat.from_numpy(mat.astype(real))
+    engine.pair.from_numpy(pair.astype(real))
     engine.params.from_numpy(_params(config))
-    engine.n.from_numpy(np.array([batch.n_robots, batch.n_voxels, batch.n_links, len(batch.surf_list)], np.int32))
+    if engine.fparams is not engine.params:
+        engine.fparams.from_numpy(_params(config).astype(real))
     R, N, B, S = engine.cap_robots, engine.cap_voxels, engine.cap_links, engine.cap_surface
     i32 = np.int32
+    engine.n.from_numpy(np.array([batch.n_robots, batch.n_voxels, batch.n_links, len(batch.surf_list)], np.int32))
     engine.r_dt.from_numpy(_padded(batch.dt, R, np.float64))
     with np.errstate(divide="ignore"):
         inv = np.where(batch.dt > 0, 1.0 / np.where(batch.dt > 0, batch.dt, 1.0), 0.0)
@@ -687,7 +745,7 @@ def load(engine: Engine, batch, config) -> None:
     pose[:, : batch.n_voxels, :3] = batch.position
     pose[:, : batch.n_voxels, 3] = 1.0
     pose[:, : batch.n_voxels, 7] = config.voxel_size
-    engine.pose.from_numpy(pose)
+    engine.pose.from_numpy(pose.astype(real))
     engine.surf_list.from_numpy(_padded(batch.surf_list, S, i32))
     engine.l_robot.from_numpy(_padded(batch.link_robot, B, i32, fill=-1))
     # a padding link joins its robot's first voxel to itself (harmless values, data in cache)
@@ -702,11 +760,11 @@ def load(engine: Engine, batch, config) -> None:
     con = np.zeros((B // LANES, 10, LANES))
     per_link = pair[batch.link_pair, :10]  # padding links read pair 0, all zeros
     con[: batch.n_links // LANES] = per_link.reshape(-1, LANES, 10).transpose(0, 2, 1)
-    engine.l_con.from_numpy(con)
+    engine.l_con.from_numpy(con.astype(real))
     engine.reset_state()
     if any(config.initial_velocity):
         mass = _tables(config)[0][:, 6]
         lin = np.zeros((N, 3))
         lin[: batch.n_voxels] = np.asarray(config.initial_velocity) * mass[batch.material][:, None]
         lin[: batch.n_voxels][batch.fixed.astype(bool)] = 0.0
-        engine.linmom.from_numpy(lin)
+        engine.linmom.from_numpy(lin.astype(real))

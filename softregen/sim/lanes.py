@@ -5,13 +5,13 @@ into SIMD instructions (taichi does not vectorise across loop iterations on the 
 formulas are Voxelyze's (CQuat, CVXS_BondInternal) in its order of operations, except where
 noted; branches become selects. Vectors are tuples of lane vectors: ``(x, y, z)`` or
 ``(w, x, y, z)``.
+
+Every function works for either precision of the engine (f64 packets of 4, f32 packets of 8):
+the vectors' type comes from the caller, and the engine compiles its kernels with taichi's
+default float type set to its own, so that the literals here take that type too.
 """
 
 import taichi as ti
-
-from .layout import LANES
-
-lanes = ti.types.vector(LANES, ti.f64)
 
 
 @ti.func
@@ -19,34 +19,33 @@ def sub3(a, b):
     return a[0] - b[0], a[1] - b[1], a[2] - b[2]
 
 
-@ti.func
-def to_x(axis: ti.template(), v):
-    if ti.static(axis == 1):
-        return v[1], -v[0], v[2]
-    elif ti.static(axis == 2):
-        return v[2], v[1], -v[0]
-    else:
-        return v[0], v[1], v[2]
-
+# The link frame: a link along y or z is turned onto x by a quarter turn, exactly (a
+# permutation with a sign change). ``axis`` is the packet's (a runtime value, the same for
+# every lane), so one copy of the link code serves all three axes.
 
 @ti.func
-def to_x_quat(axis: ti.template(), q):
-    if ti.static(axis == 1):
-        return q[0], q[2], -q[1], q[3]
-    elif ti.static(axis == 2):
-        return q[0], q[3], q[2], -q[1]
-    else:
-        return q[0], q[1], q[2], q[3]
+def to_x(axis, v):
+    on_y, on_z = axis == 1, axis == 2
+    return (ti.select(on_y, v[1], ti.select(on_z, v[2], v[0])),
+            ti.select(on_y, -v[0], v[1]),
+            ti.select(on_z, -v[0], v[2]))
 
 
 @ti.func
-def from_x(axis: ti.template(), v):
-    if ti.static(axis == 1):
-        return -v[1], v[0], v[2]
-    elif ti.static(axis == 2):
-        return -v[2], v[1], v[0]
-    else:
-        return v[0], v[1], v[2]
+def to_x_quat(axis, q):
+    on_y, on_z = axis == 1, axis == 2
+    return (q[0],
+            ti.select(on_y, q[2], ti.select(on_z, q[3], q[1])),
+            ti.select(on_y, -q[1], q[2]),
+            ti.select(on_z, -q[1], q[3]))
+
+
+@ti.func
+def from_x(axis, v):
+    on_y, on_z = axis == 1, axis == 2
+    return (ti.select(on_y, -v[1], ti.select(on_z, -v[2], v[0])),
+            ti.select(on_y, v[0], v[1]),
+            ti.select(on_z, v[0], v[2]))
 
 
 @ti.func
@@ -100,7 +99,7 @@ def small_rotation_vector(q):
 
 
 @ti.func
-def rotation_vector(q, slthresh: ti.template()):
+def rotation_vector(q, slthresh: ti.template(), W: ti.template()):
     """to_rotation_vector: axis * angle of quaternion q, lane by lane.
 
     Below slthresh (rotations under ~5.6 degrees) Voxelyze uses acos(w) ~ sqrt(2 - 2w); the
@@ -113,7 +112,7 @@ def rotation_vector(q, slthresh: ti.template()):
     f = ti.select(pos, 2.0 * ti.sqrt((2.0 - 2.0 * w) / safe), 0.0)
     need = sl >= slthresh
     if need.any():
-        for j in ti.static(range(LANES)):
+        for j in ti.static(range(W)):
             if need[j]:
                 f[j] = 2.0 * ti.acos(w[j]) / ti.sqrt(sl[j])
     return q[1] * f, q[2] * f, q[3] * f

@@ -30,7 +30,8 @@ DIRECTIONS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], 
 # says whether the cell at NEARBY_OFFSETS[i] is a voxel within three bond hops.
 NEARBY_OFFSETS = np.array(sorted((o for o in product(range(-3, 4), repeat=3) if 1 <= sum(map(abs, o)) <= 3),
                                  key=lambda o: (sum(map(abs, o)), o)), dtype=np.int64)
-LANES = 4  # links per packet of the link kernel (one AVX2 register of float64)
+LANES = 4  # links per packet of the link kernel in f64 (one AVX2 register of float64)
+PRECISIONS = {"f64": 4, "f32": 8}  # SimConfig.precision -> links (and voxels) per packet: one AVX2 register
 
 NEARBY_INDEX = np.full((7, 7, 7), -1, dtype=np.int32)  # [dx+3, dy+3, dz+3] -> bit, or -1
 for _i, (_dx, _dy, _dz) in enumerate(NEARBY_OFFSETS):
@@ -117,12 +118,13 @@ def _nearby_masks(occ: np.ndarray) -> np.ndarray:
     return mask
 
 
-def pack(morphologies: list[np.ndarray], config: SimConfig, fixed=None) -> Batch:
+def pack(morphologies: list[np.ndarray], config: SimConfig, fixed=None, lanes: int | None = None) -> Batch:
     """Lay out validated morphologies ``m[z, y, x]`` as one batch.
 
     ``fixed``: optional per-robot boolean arrays of the morphologies' shapes (or None) marking
-    clamped voxels.
+    clamped voxels. ``lanes``: links per packet (default: that of ``config.precision``).
     """
+    LANES = lanes or PRECISIONS[config.precision]
     R = len(morphologies)
     L = config.voxel_size
     mat = material_table(config)

@@ -14,6 +14,10 @@ from ..morphology import from_layers
 from .config import SimConfig
 
 FILES = ("3d", "3d_legged", "2d", "2d_legged")
+# per SimConfig.precision: the least Spearman rho and the largest median relative error over
+# the better-moving half that a reference file may show (and no robot may diverge); the fast
+# engine must stay as close to Voxelyze as the reference engine is (rho >= 0.99 there)
+TARGETS = {"f64": (0.9, 0.15), "f32": (0.99, 0.01)}
 REFERENCE = Path(__file__).resolve().parents[2] / "reference" / "voxelyze"
 
 
@@ -59,5 +63,7 @@ def compare(name: str, *, limit: int | None = None, **overrides) -> dict:
            "per_robot": [{"id": r["id"], "voxels": int(v), "voxelyze": float(t), "ours": float(o),
                           "diverged": bool(d), "steps": int(s)}
                          for r, v, t, o, d, s in zip(robots, res.voxels, theirs, res.distance, res.diverged, res.steps)]}
-    out["pass"] = bool(out["spearman"] >= 0.9 and out["median_rel_err"] <= 0.15 and out["diverged"] == 0)
+    rho, err = TARGETS[cfg.precision]
+    out["precision"] = cfg.precision
+    out["pass"] = bool(out["spearman"] >= rho and out["median_rel_err"] <= err and out["diverged"] == 0)
     return out
