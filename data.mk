@@ -55,27 +55,30 @@ $(EVO)/demo_2d_ff_p50_g30_s0/best_trajectory.npz:
 	$(SOFTREGEN) grow $(@D) --out $(@D)/best.vxa --trajectory $@
 
 # --- differentiable regeneration (paper section 4.2; Figs 6-8, Tables 2-3) ---------------
-# One folder per target body: train-regen (Algorithm 1 with train-regen's defaults: alive-channel
-# loss weight 1, per-parameter gradient normalisation, lr 2e-3; resumable, rerun the same command
-# after an interruption), then regrow --damage all (growth, six cuts, stability, locomotion).
-# A run stops once the training batches' mean similarity over 200 steps reaches 0.999, or at its
-# step budget (the paper's is 20000). Training uses train.py's defaults, among them the overflow
-# penalty on state values beyond +-5: without it the pool's states blew up after 600-1200 steps
-# at lr 2e-3 and every cell died (an absorbing state: the loss is then constant, its gradient
-# zero). A run can also die in its first steps, when the random initial network kills the seed
-# cell; legged-025 with seed 0 did so at step 8, with or without the penalty, so it uses seed 1.
+# One folder per target body: train-regen with its defaults (Algorithm 1 on the released
+# network; the departures are listed in the README's regeneration section: the last layer
+# starting at zero, the seed on the body, the alive-channel and overflow terms, gradient
+# normalisation, lr 2e-3; it stops once the training batches' mean similarity over 200 steps
+# reaches 0.999, within the paper's 20,000-step budget, and restarts after a dead pool),
+# resumable (rerun the same command after an interruption), then regrow --damage all (growth,
+# six cuts, stability, locomotion).
 REGEN := data/regen
 LEGGED := reference/voxelyze/voxelyze_3d_legged_calibration.json
 BLOBS := reference/voxelyze/voxelyze_3d_calibration.json
-REGEN_TRAIN = $(SOFTREGEN) train-regen --largest-component --stop-similarity 0.999 \
-  --window 200 --threads 1 --checkpoint-every 100 --overflow-weight 1
+REGEN_TRAIN = $(SOFTREGEN) train-regen --largest-component --threads 1 --checkpoint-every 100 --quiet
+# The three cached runs were trained before issue 11 changed the defaults; their recipes name the
+# settings they ran with (the authors' N(0, 0.1) last layer, the seed at the centre, no restarts,
+# and their own budgets and seeds: legged-025's pool died at step 8 with seed 0). Today's code
+# reruns them up to float rounding (the compiled loops' summation order changed after they ran:
+# legged-038's loss agrees to 1.2e-6 over its first 40 steps).
+REGEN_BEFORE_11 = --last-layer-init normal --seed-placement centre --max-restarts 0 --dead-patience 0
 
 $(REGEN)/legged-038/model.pt: $(LEGGED)
-	$(REGEN_TRAIN) "$<#3d-legged-11-038" --seed 0 --steps 1500 --out $(@D)
+	$(REGEN_TRAIN) $(REGEN_BEFORE_11) "$<#3d-legged-11-038" --seed 0 --steps 1500 --out $(@D)
 $(REGEN)/legged-025/model.pt: $(LEGGED)
-	$(REGEN_TRAIN) "$<#3d-legged-11-025" --seed 1 --steps 1500 --out $(@D)
+	$(REGEN_TRAIN) $(REGEN_BEFORE_11) "$<#3d-legged-11-025" --seed 1 --steps 1500 --out $(@D)
 $(REGEN)/walker-047/model.pt: $(BLOBS)
-	$(REGEN_TRAIN) "$<#3d-1-047" --seed 0 --steps 3000 --stop-similarity 0.9999 --out $(@D)
+	$(REGEN_TRAIN) $(REGEN_BEFORE_11) "$<#3d-1-047" --seed 0 --steps 3000 --stop-similarity 0.9999 --out $(@D)
 
 $(REGEN)/%/eval.json: $(REGEN)/%/model.pt
 	$(SOFTREGEN) regrow $< --damage all --trials 8 --steps 200 --grow-steps 60 --stability-steps 1000 \
@@ -101,3 +104,46 @@ $(REGEN_EVO)/walker-047/locomotion.json: $(BLOBS)
 # reference files; one run writes all four JSON files.
 data/sim_fidelity/3d.json: $(wildcard reference/voxelyze/*_calibration.json) $(wildcard softregen/sim/*.py)
 	$(PY) bench/sim_fidelity.py --out $(@D)
+
+# --- the paper's experiment end to end (issue 13): evolved targets, regrown both ways --------
+# Long: `make -f data.mk paper-pipeline` runs every step; data/MANIFEST.md estimates each. Not in
+# DATA_TARGETS until run. Every step resumes: rerun the same command after an interruption.
+# 1. Paper-scale 3D evolution (population 100, 300 generations, the voxel cost) with a fitness
+#    chaos cannot fool: every body simulated once at dt_frac 0.9, the top 20 % re-simulated at
+#    0.895 and 0.89 and selected on the median of the three (softregen.evolve.RESCORE_RULE).
+#    Both networks, as the paper's targets came from both (Biped, Tripod ff; Multiped lstm).
+ROBUST_NETWORKS ?= ff lstm
+ROBUST_SEEDS ?= 0 1 2
+EVO_ROBUST := $(foreach n,$(ROBUST_NETWORKS),$(foreach s,$(ROBUST_SEEDS),$(EVO)/robust_3d_$(n)_p100_g300_s$(s)))
+
+$(addsuffix /best_trajectory.npz,$(EVO_ROBUST)): $(EVO)/robust_%/best_trajectory.npz:
+	$(SOFTREGEN) evolve --quiet --dim 3 --network $(word 2,$(subst _, ,$*)) --population 100 \
+	  --generations 300 --seed $(call evo_field,$*,s) --fitness-rescore 0.2 --out $(@D)
+	$(SOFTREGEN) grow $(@D) --out $(@D)/best.vxa --trajectory $@
+
+# 2. The targets: the 10 best distinct bodies of each run, simulated at five time-step
+#    fractions; the best biped, tripod and multiped (feet = patches of the lowest layer) of
+#    robust distance >= 20 (softregen.targets). Writes <class>.vxa and <class>.json.
+PAPER_TARGETS := biped tripod multiped
+TARGETS_DIR := data/morphologies
+$(TARGETS_DIR)/targets_candidates.csv: $(addsuffix /best_trajectory.npz,$(EVO_ROBUST))
+	$(SOFTREGEN) pick-targets $(EVO_ROBUST) --per-run 10 --out $(TARGETS_DIR) --candidates $@
+
+# 3. Table 1, Fig. 5: regen-evolve at the paper's scale (population 1000, 1000 generations, left
+#    cut) on each target, with both network types the paper compared.
+REGEN_EVO_PAPER := $(foreach t,$(PAPER_TARGETS),$(foreach n,ff lstm,$(REGEN_EVO)/$(t)_$(n)))
+$(addsuffix /locomotion.json,$(REGEN_EVO_PAPER)): $(REGEN_EVO)/%/locomotion.json: $(TARGETS_DIR)/targets_candidates.csv
+	$(SOFTREGEN) regen-evolve $(TARGETS_DIR)/$(firstword $(subst _, ,$*)).vxa --network $(lastword $(subst _, ,$*)) \
+	  --population 1000 --generations 1000 --damage left --seed 0 --quiet --locomotion --out $(@D)
+
+# 4. Tables 2-3, Figs. 6-8: train-regen with its defaults on each target, then
+#    regrow --damage all --locomotion ($(REGEN)/%/eval.json above).
+$(addprefix $(REGEN)/,$(addsuffix /model.pt,$(PAPER_TARGETS))): $(REGEN)/%/model.pt: $(TARGETS_DIR)/targets_candidates.csv
+	$(REGEN_TRAIN) $(TARGETS_DIR)/$*.vxa --seed 0 --out $(@D)
+
+.PHONY: paper-evolution paper-targets paper-regen-evolve paper-regen paper-pipeline
+paper-evolution: $(addsuffix /best_trajectory.npz,$(EVO_ROBUST))
+paper-targets: $(TARGETS_DIR)/targets_candidates.csv
+paper-regen-evolve: $(addsuffix /locomotion.json,$(REGEN_EVO_PAPER))
+paper-regen: $(addprefix $(REGEN)/,$(addsuffix /eval.json,$(PAPER_TARGETS)))
+paper-pipeline: paper-regen-evolve paper-regen
