@@ -50,7 +50,7 @@ build/notebooks/index.html: $(call nb_out,$(FIG_NOTEBOOKS) $(TABLE_NOTEBOOKS)) $
 # --- data each notebook reads (add a line per notebook) ----------------------------------
 build/notebooks/fig_cell_types.ipynb: data/morphologies/walker.vxa
 # Which bodies stand for the paper's Biped, Tripod and Multiped (softregen.paper.regen_targets).
-TARGETS_JSON := $(wildcard data/morphologies/targets.json)
+TARGETS_JSON := $(wildcard data/morphologies/biped.json data/morphologies/tripod.json data/morphologies/multiped.json)
 REGEN_EVOLVED := $(wildcard data/regen_evolved/*/result.npz) $(TARGETS_JSON)
 build/notebooks/fig_evolved_regeneration.ipynb: $(REGEN_EVOLVED)
 build/notebooks/table_evolved_regeneration.ipynb: $(REGEN_EVOLVED) $(wildcard data/regen_evolved/*/locomotion.json)

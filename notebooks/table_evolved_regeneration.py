@@ -20,9 +20,10 @@
 # Each of our cells sits beside the paper's ("(paper)" columns, from `softregen.paper_values`,
 # Table 1 of the paper). Our bodies stand for the paper's Biped, Tripod and Multiped as
 # `softregen.paper.regen_targets` matches them: the evolved targets of
-# `data/morphologies/targets.json` once their runs are cached, until then the Voxelyze reference
-# bodies walker-047, legged-025 and legged-038, by position only (their shapes are not the
-# paper's). Bodies that stand for no paper target are extra rows with empty paper cells.
+# `data/morphologies/{biped,tripod,multiped}.json` once their runs are cached, until then the
+# Voxelyze reference bodies walker-047, legged-025 and legged-038, by position only (their
+# shapes are not the paper's). Bodies that stand for no paper target are extra rows with empty
+# paper cells.
 
 # %% tags=["parameters"]
 from softregen import paper

@@ -17,10 +17,11 @@
 # simulated for a short time, when the simulator is available.
 #
 # Beside each of our cells, the paper's for the target the body stands for ("(paper)" columns:
-# Table 2 of the paper; the original distances are its Table 1's, which section 4.2.2 says
-# Table 2 shares). The matching of our bodies to the paper's Biped, Tripod and Multiped is
-# `softregen.paper.regen_targets` (the evolved targets of `data/morphologies/targets.json` once
-# their runs are cached, until then the reference bodies by position only).
+# Table 2 of the paper; the original distances are its Table 1's, which section 4.2.2 says Table
+# 2 shares). The matching of our bodies to the paper's Biped, Tripod and Multiped is
+# `softregen.paper.regen_targets` (the evolved targets of
+# `data/morphologies/{biped,tripod,multiped}.json` once their runs are cached, until then the
+# reference bodies by position only).
 
 # %% tags=["parameters"]
 from softregen import paper

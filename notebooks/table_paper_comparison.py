@@ -15,11 +15,11 @@
 # LaTeX source), next to ours and the scale ours ran at (read from the cached run folders'
 # config and provenance, so the table follows the cache). Our bodies stand for the paper's
 # Biped, Tripod and Multiped as `softregen.paper.regen_targets` matches them: the evolved
-# targets of `data/morphologies/targets.json` once their runs are cached, until then the
-# Voxelyze reference bodies walker-047, legged-025 and legged-038 by position only, which are
-# neither the paper's bodies nor evolved, so their distances and ratios measure other robots.
-# Our costs are wall times on the shared 2-core machine (`provenance.json`: cores, load from
-# other work); the paper's are on its hardware (8 CPUs, 1 CPU core, a GTX 1650).
+# targets of `data/morphologies/{biped,tripod,multiped}.json` once their runs are cached, until
+# then the Voxelyze reference bodies walker-047, legged-025 and legged-038 by position only,
+# which are neither the paper's bodies nor evolved, so their distances and ratios measure other
+# robots. Our costs are wall times on the shared 2-core machine (`provenance.json`: cores, load
+# from other work); the paper's are on its hardware (8 CPUs, 1 CPU core, a GTX 1650).
 #
 # At `SCALE=tiny` the toy runs of the other notebooks stand in, so every row's code runs.
 

@@ -17,12 +17,12 @@
 # similarity of a grid with no body at all (the target's share of empty cells).
 #
 # Beside each cut, the paper's value for the target the body stands for ("(paper)" columns:
-# Table 3 of the paper; its growth column: section 4.2.2 says every grown body matched
-# exactly). The matching of our bodies to the paper's Biped, Tripod and Multiped is
-# `softregen.paper.regen_targets`: the evolved targets of `data/morphologies/targets.json` once
-# their runs are cached, until then the reference bodies walker-047, legged-025, legged-038 by
-# position only. The paper regrew the Tripod for 150 steps, the others for 200; ours all ran the
-# evaluation's `regrow_steps`.
+# Table 3 of the paper; its growth column: section 4.2.2 says every grown body matched exactly).
+# The matching of our bodies to the paper's Biped, Tripod and Multiped is
+# `softregen.paper.regen_targets`: the evolved targets of
+# `data/morphologies/{biped,tripod,multiped}.json` once their runs are cached, until then the
+# reference bodies walker-047, legged-025, legged-038 by position only. The paper regrew the
+# Tripod for 150 steps, the others for 200; ours all ran the evaluation's `regrow_steps`.
 
 # %% tags=["parameters"]
 from softregen import paper

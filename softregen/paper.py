@@ -176,11 +176,12 @@ PAPER_TARGETS = ("Biped", "Tripod", "Multiped")
 # for the paper's, matched by position only (no likeness of shape is claimed): walker-047 for
 # the Biped, legged-025 for the Tripod, legged-038 for the Multiped.
 REFERENCE_TARGETS = ("walker-047", "legged-025", "legged-038")
-# Written next to the evolved target bodies, it names which stands for which of the paper's:
-#   {"targets": [{"name": "biped", "paper": "Biped", "morphology": "biped.vxa",
-#                 "run": "3d_ff_p100_g300_s1", "generation": 212, "robust_distance": 24.3}, ...]}
-# "name" is the run folder under data/regen/ and data/regen_evolved/; other keys are shown as is.
-TARGETS_FILE = "morphologies/targets.json"
+# The evolved targets (softregen.targets.write_targets) are data/morphologies/<slot>.vxa with a
+# record <slot>.json beside it, for the slots biped, tripod and multiped: the body in slot
+# "biped" stands for the paper's Biped, and so on (a slot the rule filled with another number of
+# feet says so in its record's "class"). The record's "name" (default: the slot) is the run
+# folder under data/regen/ and data/regen_evolved/; its other keys are shown as they are.
+TARGET_SLOTS = tuple(t.lower() for t in PAPER_TARGETS)
 RUN_KINDS = ("regen", "regen_evolved")
 
 
@@ -190,36 +191,33 @@ class Target:
 
     name: str
     paper: str | None  # "Biped", "Tripod", "Multiped"; None for an extra row (a reference body)
-    info: dict = field(default_factory=dict, compare=False)  # targets.json's entry
+    info: dict = field(default_factory=dict, compare=False)  # the target record (<slot>.json)
 
 
 def evolved_targets() -> tuple[Target, ...]:
-    """The targets listed in ``data/morphologies/targets.json`` (none while it does not exist)."""
-    path = data_dir() / TARGETS_FILE
-    if not path.exists():
-        return ()
-    entries = read_json(path, "the target-selection notebook or data.mk recipe that writes it")
-    entries = entries.get("targets") if isinstance(entries, dict) else None
-    if not isinstance(entries, list) or not entries:
-        raise CacheError(f"{path}: expected {{\"targets\": [{{\"name\": ..., \"paper\": ...}}, ...]}}")
+    """The evolved targets recorded as ``data/morphologies/<slot>.json``, in the paper's order
+    (none while no record exists)."""
     out = []
-    for e in entries:
-        if not isinstance(e, dict) or not e.get("name") or e.get("paper") not in PAPER_TARGETS:
-            raise CacheError(f"{path}: every target needs a \"name\" and a \"paper\" in {PAPER_TARGETS}, got {e!r}")
-        out.append(Target(str(e["name"]), e["paper"], dict(e)))
-    papers = [t.paper for t in out]
-    if len(set(papers)) != len(papers) or len({t.name for t in out}) != len(out):
-        raise CacheError(f"{path}: each paper target and each name may appear only once")
-    return tuple(sorted(out, key=lambda t: PAPER_TARGETS.index(t.paper)))
+    for slot, paper_name in zip(TARGET_SLOTS, PAPER_TARGETS):
+        path = data_dir() / "morphologies" / f"{slot}.json"
+        if not path.exists():
+            continue
+        info = read_json(path, "the data.mk recipe of the regeneration targets (softregen.targets.write_targets)")
+        if not isinstance(info, dict) or not str(info.get("name", slot)):
+            raise CacheError(f"{path}: expected a target record (a JSON object with the body's \"name\")")
+        out.append(Target(str(info.get("name", slot)), paper_name, info))
+    if len({t.name for t in out}) != len(out):
+        raise CacheError(f"{data_dir() / 'morphologies'}: two target records name the same run folder")
+    return tuple(out)
 
 
 def regen_targets(kind: str = "regen") -> tuple[Target, ...]:
     """The bodies whose ``data/<kind>/`` runs the regeneration figures and tables show, in the
     paper's order (Biped, Tripod, Multiped), each with the paper target it stands for.
 
-    The evolved targets of ``data/morphologies/targets.json`` whose ``kind`` run is cached come
-    first, and the reference bodies follow as extra rows (paper None). While none of them is
-    cached (or the file does not exist) the reference bodies stand in for the paper's targets.
+    The evolved targets (``evolved_targets``) whose ``kind`` run is cached come first, and the
+    reference bodies follow as extra rows (paper None). While none of them is cached (or no
+    target is recorded) the reference bodies stand in for the paper's targets.
     """
     if kind not in RUN_KINDS:
         raise ValueError(f"kind must be one of {RUN_KINDS}, got {kind!r}")

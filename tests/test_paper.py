@@ -78,36 +78,47 @@ def test_reference_bodies_stand_in_without_a_targets_file(monkeypatch, tmp_path)
         assert [(t.name, t.paper) for t in got] == list(zip(paper.REFERENCE_TARGETS, paper.PAPER_TARGETS))
 
 
-def _write_targets(root, entries):
+def _write_targets(root, records):
+    """Target records as softregen.targets.write_targets writes them: morphologies/<slot>.json."""
     (root / "morphologies").mkdir(parents=True, exist_ok=True)
-    (root / "morphologies" / "targets.json").write_text(json.dumps({"targets": entries}))
+    for slot, record in records.items():
+        text = record if isinstance(record, str) else json.dumps(record)
+        (root / "morphologies" / f"{slot}.json").write_text(text)
 
 
 def test_evolved_targets_take_over_once_their_runs_are_cached(monkeypatch, tmp_path):
     monkeypatch.setenv("SOFTREGEN_DATA", str(tmp_path))
-    _write_targets(tmp_path, [{"name": "three", "paper": "Multiped"}, {"name": "two", "paper": "Biped",
-                                                                       "generation": 7}])
-    # Listed but not run yet: the reference bodies still stand in.
+    _write_targets(tmp_path, {"multiped": {"name": "multiped", "feet": 5},
+                              "biped": {"name": "biped", "generation": 7, "class": "biped"}})
+    # Recorded but not run yet: the reference bodies still stand in.
     assert paper.regen_targets("regen")[0] == paper.Target("walker-047", "Biped")
-    (tmp_path / "regen" / "two").mkdir(parents=True)
+    (tmp_path / "regen" / "biped").mkdir(parents=True)
     (tmp_path / "regen" / "legged-025").mkdir()
     got = paper.regen_targets("regen")
-    assert [(t.name, t.paper) for t in got] == [("two", "Biped"), ("legged-025", None)]
+    assert [(t.name, t.paper) for t in got] == [("biped", "Biped"), ("legged-025", None)]
     assert got[0].info["generation"] == 7
-    (tmp_path / "regen" / "three").mkdir()
-    assert [t.name for t in paper.regen_targets("regen")] == ["two", "three", "legged-025"]  # paper order
-    assert list(paper.regen_runs("cached")) == ["two", "three", "legged-025"]
+    (tmp_path / "regen" / "multiped").mkdir()
+    assert [t.name for t in paper.regen_targets("regen")] == ["biped", "multiped", "legged-025"]  # paper order
+    assert list(paper.regen_runs("cached")) == ["biped", "multiped", "legged-025"]
     # The other kind of run switches over on its own.
     assert paper.regen_targets("regen_evolved")[0].name == "walker-047"
 
 
-@pytest.mark.parametrize("entries", [[{"name": "a", "paper": "Quadruped"}], [{"paper": "Biped"}],
-                                     [{"name": "a", "paper": "Biped"}, {"name": "b", "paper": "Biped"}], []])
-def test_a_bad_targets_file_is_one_clear_error(monkeypatch, tmp_path, entries):
+def test_a_target_record_may_name_its_run_folder(monkeypatch, tmp_path):
     monkeypatch.setenv("SOFTREGEN_DATA", str(tmp_path))
-    _write_targets(tmp_path, entries)
-    with pytest.raises(paper.CacheError, match="targets.json"):
+    _write_targets(tmp_path, {"tripod": {"name": "3d_ff_s1_g212", "class": "multiped"}})
+    (tmp_path / "regen_evolved" / "3d_ff_s1_g212").mkdir(parents=True)
+    assert paper.regen_targets("regen_evolved") == (paper.Target("3d_ff_s1_g212", "Tripod"),)
+
+
+@pytest.mark.parametrize("records", [{"biped": "{not json"}, {"biped": "[1, 2]"},
+                                     {"biped": {"name": "same"}, "tripod": {"name": "same"}}])
+def test_a_bad_target_record_is_one_clear_error(monkeypatch, tmp_path, records):
+    monkeypatch.setenv("SOFTREGEN_DATA", str(tmp_path))
+    _write_targets(tmp_path, records)
+    with pytest.raises(paper.CacheError, match="morphologies") as e:
         paper.regen_targets()
+    assert "\n" not in str(e.value)
 
 
 # --- loaders on synthetic run folders --------------------------------------------------------
