@@ -94,7 +94,8 @@ def test_cantilever_deflects_as_an_euler_bernoulli_beam(precision):
     cfg = SimConfig(sim_time=0.25, settle_time=0.0, floor_enabled=False, gravity=g,
                     actuation_enabled=False, record_every=10 ** 6, precision=precision)
     res = simulate([beam], cfg, fixed=[clamp])
-    dz = (res.trajectory[0]["pos"][-1, :, 2] - 0.5) * L
+    z = res.trajectory[0]["pos"][:, :, 2]
+    dz = (z[-1] - z[0]) * L  # from the start (0.5 voxel lengths up; in f32, 0.5 mm rounded)
     EI = CELL_TYPES[BONE].youngs_modulus * L ** 4 / 12
     P = MASS * -g  # each voxel's weight at its centre, x = L, 2L, 3L from the clamp
     xs = np.arange(1, 4) * L

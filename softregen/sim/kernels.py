@@ -465,15 +465,15 @@ class Engine:
 
             # small-angle formula: the link frame is voxel 1's, so its end rotation is zero
             A1x, A1y, A1z = self.lanes(0.0), self.lanes(0.0), self.lanes(0.0)
-            A2x, A2y, A2z = lanes_.small_rotation_vector(nq2)
+            A2x, A2y, A2z = lanes_.small_rotation_vector(nq2, self.precision == "f32")
             P0, P1, P2 = px - nom, p[1], p[2]  # voxel 2's displacement from rest, link frame
             r0, r1, r2, r3 = q1[0], -q1[1], -q1[2], -q1[3]  # world (axis-permuted) -> link frame
             if (small == 0).any():
                 # large-angle formula: the link frame follows the line between the voxels
                 align = lanes_.from_angle_to_pos_x(p, SMALL_ANGLE_RAD, COS_DISCARD)
                 tr = lanes_.qmul(align, (q1[0], -q1[1], -q1[2], -q1[3]))
-                a1 = lanes_.rotation_vector(align, SLTHRESH_ACOS2SQRT, W)
-                a2 = lanes_.rotation_vector(lanes_.qmul(tr, q2), SLTHRESH_ACOS2SQRT, W)
+                a1 = lanes_.rotation_vector(align, SLTHRESH_ACOS2SQRT, W, self.precision == "f32")
+                a2 = lanes_.rotation_vector(lanes_.qmul(tr, q2), SLTHRESH_ACOS2SQRT, W, self.precision == "f32")
                 length = ti.sqrt(rel[0] * rel[0] + rel[1] * rel[1] + rel[2] * rel[2])
                 big = small == 0
                 P0 = ti.select(big, length - nom, P0)
@@ -628,8 +628,9 @@ class Engine:
                 q *= 1.0 - 0.5 * e + 0.375 * e * e
             elif n2 != 0:
                 q *= 1.0 / ti.sqrt(n2)
-            if q[0] >= 1.0:
-                q = self.vec4(1.0, 0.0, 0.0, 0.0)
+            if ti.static(self.precision == "f64"):  # Voxelyze snaps w >= 1 to no rotation; in
+                if q[0] >= 1.0:  # float32 w rounds to 1 below 5e-4 rad, so the turn is kept
+                    q = self.vec4(1.0, 0.0, 0.0, 0.0)
 
         # rest size: Voxelyze actuates with CTE * T(t) and refuses to grow past max_scale or
         # shrink past min_scale (a voxel then keeps its last size)

@@ -89,17 +89,34 @@ def mat_vec(R, v):
 
 
 @ti.func
-def small_rotation_vector(q):
+def small_factor(w, sl, pos, conditioned: ti.template()):
+    """Voxelyze's small-angle factor angle / sin(angle / 2) ~ 2 sqrt(2 - 2w) / sqrt(sl).
+
+    In float32 both 2 - 2w and sl = 1 - w^2 are differences of numbers near 1, with errors of
+    tens of percent for the 1e-3 rad turns of a loaded beam, and w rounds to 1 below 5e-4 rad;
+    ``conditioned`` evaluates the same expression as 2 sqrt(2 / (1 + w)), equal in exact
+    arithmetic and accurate in float32, for every w > -1.
+    """
+    f = 0.0 * w
+    if ti.static(conditioned):
+        ok = w > -1.0
+        f = ti.select(ok, 2.0 * ti.sqrt(2.0 / ti.select(ok, 1.0 + w, 1.0)), 0.0)
+    else:
+        f = ti.select(pos, 2.0 * ti.sqrt((2.0 - 2.0 * w) / ti.select(pos, sl, 1.0)), 0.0)
+    return f
+
+
+@ti.func
+def small_rotation_vector(q, conditioned: ti.template()):
     """to_rotation_vector for quaternions within the small-angle range (sl < SLTHRESH_ACOS2SQRT)."""
     sl = 1.0 - q[0] * q[0]
     w = ti.min(q[0], 1.0)
-    pos = sl > 0
-    f = ti.select(pos, 2.0 * ti.sqrt((2.0 - 2.0 * w) / ti.select(pos, sl, 1.0)), 0.0)
+    f = small_factor(w, sl, sl > 0, conditioned)
     return q[1] * f, q[2] * f, q[3] * f
 
 
 @ti.func
-def rotation_vector(q, slthresh: ti.template(), W: ti.template()):
+def rotation_vector(q, slthresh: ti.template(), W: ti.template(), conditioned: ti.template()):
     """to_rotation_vector: axis * angle of quaternion q, lane by lane.
 
     Below slthresh (rotations under ~5.6 degrees) Voxelyze uses acos(w) ~ sqrt(2 - 2w); the
@@ -107,9 +124,7 @@ def rotation_vector(q, slthresh: ti.template(), W: ti.template()):
     """
     sl = 1.0 - q[0] * q[0]
     w = ti.min(q[0], 1.0)
-    pos = sl > 0
-    safe = ti.select(pos, sl, 1.0)
-    f = ti.select(pos, 2.0 * ti.sqrt((2.0 - 2.0 * w) / safe), 0.0)
+    f = small_factor(w, sl, sl > 0, conditioned)
     need = sl >= slthresh
     if need.any():
         for j in ti.static(range(W)):
