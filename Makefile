@@ -32,20 +32,18 @@ $(STAMP): pyproject.toml
 
 figures: $(call nb_out,$(FIG_NOTEBOOKS))
 tables: $(call nb_out,$(TABLE_NOTEBOOKS))
-pages: $(patsubst %.ipynb,%.html,$(call nb_out,$(FIG_NOTEBOOKS) $(TABLE_NOTEBOOKS))) build/notebooks/index.html
 
 # A notebook reruns when it, the library, or the cached data it reads change. Notebook-specific
 # data dependencies are listed below the rule.
 build/notebooks/%.ipynb: notebooks/%.py $(LIB) tools/run_notebook.py $(STAMP)
 	$(PY) tools/run_notebook.py $< --out $@
 
-# Each executed notebook as a page to read (outputs and figures embedded), and their index in
-# the order of the paper (tools/pages.py).
-PAGE_DEPS := tools/pages.py $(wildcard tools/pages/*.j2)
-build/notebooks/%.html: build/notebooks/%.ipynb $(PAGE_DEPS)
-	$(PY) tools/pages.py page $< --out $@
-build/notebooks/index.html: $(call nb_out,$(FIG_NOTEBOOKS) $(TABLE_NOTEBOOKS)) $(PAGE_DEPS)
-	$(PY) tools/pages.py index $(filter %.ipynb,$^) --out $@
+# Each executed notebook as a page to read, build/notebooks/<name>.html (outputs and figures
+# embedded), and their index in the order of the paper, build/notebooks/index.html. One process
+# writes the pages older than their notebook or than tools/pages*, as make would decide, and
+# does nothing else when none is (a process per page would import nbconvert each time).
+pages: $(call nb_out,$(FIG_NOTEBOOKS) $(TABLE_NOTEBOOKS))
+	$(PY) tools/pages.py build $^ --index build/notebooks/index.html
 
 # --- data each notebook reads (add a line per notebook) ----------------------------------
 build/notebooks/fig_cell_types.ipynb: data/morphologies/walker.vxa

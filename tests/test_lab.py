@@ -281,6 +281,33 @@ def test_page_embeds_its_figures_and_loads_nothing(tmp_path):
     assert all(s.startswith("data:") for s in srcs), srcs
 
 
+def test_build_writes_only_the_pages_that_are_out_of_date(tmp_path):
+    nbs = [_executed(tmp_path, name, name) for name in ("fig_a", "fig_b", "table_c")]
+    index, template = tmp_path / "index.html", tmp_path / "page.html.j2"
+    template.write_text("")
+    build = lambda: sorted(p.name for p in pages.build(nbs, index, tools=[template]))  # noqa: E731
+
+    def age(path, seconds):
+        t = time.time() - seconds
+        os.utime(path, (t, t))
+
+    for p in [template, *nbs]:
+        age(p, 300)
+    assert build() == ["fig_a.html", "fig_b.html", "index.html", "table_c.html"]
+    assert build() == []                                  # nothing changed: nothing written
+    for p in tmp_path.glob("*.html"):
+        age(p, 200)
+    age(nbs[1], 100)                                      # fig_b re-executed since its page
+    assert build() == ["fig_b.html", "index.html"]
+    (tmp_path / "table_c.html").unlink()
+    assert build() == ["index.html", "table_c.html"]
+    for p in tmp_path.glob("*.html"):
+        age(p, 50)
+    age(template, 0)                                      # the template changed: every page
+    assert build() == ["fig_a.html", "fig_b.html", "index.html", "table_c.html"]
+    assert build() == []
+
+
 def test_pages_cli_reports_a_missing_notebook(tmp_path, capsys):
     assert pages.main(["page", str(tmp_path / "nope.ipynb"), "--out", str(tmp_path / "x.html")]) == 2
     err = capsys.readouterr().err.strip()

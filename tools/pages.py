@@ -1,5 +1,6 @@
 """Pages to read: each executed notebook as a self-contained HTML page, and an index of them.
 
+    python tools/pages.py build build/notebooks/*.ipynb --index build/notebooks/index.html
     python tools/pages.py page build/notebooks/fig_x.ipynb --out build/notebooks/fig_x.html
     python tools/pages.py index build/notebooks/*.ipynb --out build/notebooks/index.html
 
@@ -8,6 +9,10 @@ figures embedded (nothing is loaded from elsewhere), so it can be read anywhere,
 archived on its own. The index lists the notebooks with their titles (each one's first
 markdown heading) in the order of the paper, `PAPER_ORDER`; a notebook not listed there
 comes after them, by name.
+
+`build` (what `make` runs) writes, in one process, the page of each notebook whose page is
+missing or older than the notebook or than this script and its templates, then the index when
+anything changed; with nothing to do it returns before importing nbconvert.
 """
 
 from __future__ import annotations
@@ -18,8 +23,6 @@ import re
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-
-import nbformat
 
 TEMPLATES = Path(__file__).resolve().parent / "pages"
 
@@ -38,6 +41,7 @@ PAPER_ORDER = (
     "table_similarity",            # Table 3
     "fig_locomotion_recovery",     # Fig. 9
     "table_paper_comparison",      # beyond the paper: its numbers beside ours
+    "fig_animations",              # beyond the paper: the robots of Figs. 3, 4 and 8 in motion
     "fig_sim_fidelity",            # beyond the paper: the simulator against Voxelyze
 )
 
@@ -47,6 +51,8 @@ class PageError(ValueError):
 
 def read(path: Path):
     """An executed notebook; PageError (one line, naming the file) when it cannot be read."""
+    import nbformat
+
     try:
         return nbformat.read(path, as_version=4)
     except (OSError, ValueError, KeyError, AttributeError, nbformat.ValidationError) as e:
@@ -132,9 +138,35 @@ def write_index(notebooks, out: Path, heading: str = "softregen: the paper's not
     return out
 
 
+def _outdated(out: Path, sources) -> bool:
+    """Whether ``out`` is missing or older than any of ``sources`` (as make decides)."""
+    if not out.exists():
+        return True
+    return out.stat().st_mtime < max(Path(s).stat().st_mtime for s in sources)
+
+
+def build(notebooks, index: Path, tools=None) -> list[Path]:
+    """Write the page (beside it, as .html) of every notebook whose page is out of date, then
+    the index if it is out of date or a page was written. Returns the files written.
+
+    ``tools``: files whose change makes every page out of date (default: this script and its
+    templates)."""
+    notebooks = [Path(p) for p in notebooks]
+    if tools is None:
+        tools = [Path(__file__).resolve(), *sorted(TEMPLATES.glob("*.j2"))]
+    written = [write_page(nb, nb.with_suffix(".html")) for nb in notebooks
+               if _outdated(nb.with_suffix(".html"), [nb, *tools])]
+    if written or _outdated(index, [*notebooks, *tools]):
+        written.append(write_index(notebooks, index))
+    return written
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
+    every = sub.add_parser("build", help="the pages that are out of date, and the index")
+    every.add_argument("notebooks", type=Path, nargs="+")
+    every.add_argument("--index", type=Path, required=True)
     page = sub.add_parser("page", help="one executed notebook as an HTML page")
     page.add_argument("notebook", type=Path)
     page.add_argument("--out", type=Path, required=True)
@@ -149,7 +181,11 @@ def main(argv=None) -> int:
             print(f"pages: no such executed notebook {path}", file=sys.stderr)
             return 2
     try:
-        if args.command == "page":
+        if args.command == "build":
+            written = build(args.notebooks, args.index)
+            if written:
+                print(f"pages: wrote {len(written) - 1} pages and {args.index}")
+        elif args.command == "page":
             write_page(args.notebook, args.out)
         else:
             write_index(args.notebooks, args.out)
