@@ -184,8 +184,9 @@ class LocalBackend:
     def __init__(self, fitness):
         self.fitness = fitness
 
-    def evaluate(self, morphologies) -> Evaluation:
-        return self.fitness(morphologies)
+    def evaluate(self, morphologies, fitness=None) -> Evaluation:
+        """The backend's fitness of each body (or ``fitness``'s, e.g. one rescoring run)."""
+        return (fitness or self.fitness)(morphologies)
 
     def close(self):
         pass
@@ -255,12 +256,14 @@ class RayBackend:
         self._remote = ray.remote(num_cpus=1)(_evaluate_chunk)
         self._fitness_ref = ray.put(fitness)
 
-    def evaluate(self, morphologies) -> Evaluation:
+    def evaluate(self, morphologies, fitness=None) -> Evaluation:
+        """The backend's fitness of each body (or ``fitness``'s, e.g. one rescoring run)."""
         bodies = _as_bodies(morphologies)
         if len(bodies) == 0:
             return Evaluation.empty(0)
         chunks = balanced_chunks(bodies, self.workers)
-        refs = [self._remote.remote(self._fitness_ref, bodies[idx]) for idx in chunks]
+        ref = self._fitness_ref if fitness is None else self._ray.put(fitness)
+        refs = [self._remote.remote(ref, bodies[idx]) for idx in chunks]
         parts = self._ray.get(refs)
         out = Evaluation.empty(len(bodies))
         for idx, part in zip(chunks, parts):

@@ -90,6 +90,10 @@ def _add_evolve(sub):
                         "one lucky run (default 1: the paper's single run)")
     p.add_argument("--fitness-reduce", choices=("median", "min", "mean"), default="median",
                    help="how an ensemble's runs make the fitness (default median)")
+    p.add_argument("--fitness-rescore", type=float, default=0.0, metavar="FRAC",
+                   help="simulate every body once, and only the top FRAC of each generation (e.g. 0.2) by "
+                        "the whole --fitness-ensemble (default 3 runs with this option); bodies that then "
+                        "rise into the top are rescored too (softregen.evolve.RESCORE_RULE)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_evolve)
 
@@ -106,7 +110,8 @@ def _cmd_evolve(args):
             args.dim, args.network, population=args.population, generations=args.generations,
             fitness=args.fitness, sim_time=args.sim_time, settle_time=args.settle_time,
             settle_early=not args.full_settle, empty_fitness=args.empty_fitness,
-            fitness_ensemble=args.fitness_ensemble, fitness_reduce=args.fitness_reduce)
+            fitness_ensemble=3 if args.fitness_rescore and args.fitness_ensemble == 1 else args.fitness_ensemble,
+            fitness_reduce=args.fitness_reduce, fitness_rescore=args.fitness_rescore)
     except ValueError as e:
         raise UserError(str(e)) from None
     try:
@@ -697,10 +702,57 @@ def _cmd_view(args):
     return 0
 
 
+# --- pick-targets (the regeneration targets, paper section 4) ----------------------------
+
+def _add_pick_targets(sub):
+    p = sub.add_parser("pick-targets", help="pick the biped, tripod and multiped targets from 3D evolution runs",
+                       description="Simulate the best distinct bodies of each run at five time-step fractions and "
+                                   "pick three that walk well and differ in their number of feet "
+                                   "(softregen.targets); writes DIR/<class>.vxa and DIR/<class>.json.")
+    p.add_argument("runs", nargs="+", metavar="RUN", help="3D evolution run folders (softregen evolve)")
+    p.add_argument("--out", required=True, metavar="DIR", help="folder for <class>.vxa and <class>.json")
+    p.add_argument("--per-run", type=int, default=10, help="distinct best bodies taken from each run (default 10)")
+    p.add_argument("--min-distance", type=float, default=None,
+                   help="robust distance a target needs, voxel lengths (default softregen.targets.MIN_DISTANCE)")
+    p.add_argument("--candidates", metavar="CSV", default=None, help="also write every candidate's distances here")
+    p.set_defaults(func=_cmd_pick_targets)
+
+
+def _cmd_pick_targets(args):
+    from . import morphology, targets
+
+    if args.per_run < 1:
+        raise UserError(f"--per-run must be >= 1, got {args.per_run}")
+    for r in args.runs:
+        if not (Path(r) / "config.json").exists():
+            raise UserError(f"{r} is not an evolution run folder (no config.json)")
+    min_d = targets.MIN_DISTANCE if args.min_distance is None else args.min_distance
+    try:
+        cands = targets.candidates_from_runs(args.runs, args.per_run)
+        picks = targets.pick(cands, min_d)
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    if args.candidates:
+        import pandas as pd
+
+        rows = [{"run": c.run, "generation": c.generation, "evolved_fitness": c.fitness, "voxels":
+                 morphology.num_voxels(c.morphology), "feet": c.feet, "robust_distance": c.robust_distance,
+                 **{f"d{f}": d for f, d in zip(targets.ROBUST_DT_FRAC, c.distances)}} for c in cands]
+        Path(args.candidates).parent.mkdir(parents=True, exist_ok=True)
+        pd.DataFrame(rows).to_csv(args.candidates, index=False)
+    targets.write_targets(picks, args.out, min_distance=min_d,
+                          extra={"candidates": len(cands), "runs": [Path(r).name for r in args.runs]})
+    for cls, c in picks:
+        print(f"{args.out}/{cls}.vxa: {c.run} generation {c.generation}, {c.feet} feet, "
+              f"{morphology.num_voxels(c.morphology)} voxels, robust distance {c.robust_distance:.2f} "
+              f"({min(c.distances):.2f}-{max(c.distances):.2f})")
+    return 0
+
+
 # --- registry -----------------------------------------------------------------------------
 
 SUBCOMMANDS = [_add_info, _add_convert, _add_simulate, _add_evolve, _add_grow, _add_train_regen, _add_regrow,
-               _add_regen_evolve, _add_view]
+               _add_regen_evolve, _add_pick_targets, _add_view]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -76,6 +76,7 @@ class EvolutionConfig:
     reevaluate_elites: bool = False  # re-simulate elites (the simulator is deterministic)
     fitness_ensemble: int = 1  # simulator only: runs per body at dt_frac 0.9, 0.895, ... (1: the paper's single run)
     fitness_reduce: str = "median"  # simulator only: how an ensemble's runs make the fitness (median, min, mean)
+    fitness_rescore: float = 0.0  # simulator only: rescore only the top fraction by the whole ensemble (0: every body)
 
     def __post_init__(self):
         growth.GrowthConfig.paper(self.dim, self.network)  # validates dim and network
@@ -84,10 +85,14 @@ class EvolutionConfig:
             raise ValueError(f"generations must be >= 0, got {self.generations}")
         if self.fitness not in ("simulator", "stand-in"):
             raise ValueError(f"fitness must be 'simulator' or 'stand-in', got {self.fitness!r}")
-        if self.fitness_ensemble != 1 or self.fitness_reduce != "median":
+        if self.fitness_ensemble != 1 or self.fitness_reduce != "median" or self.fitness_rescore != 0:
             if self.fitness != "simulator":
-                raise ValueError("fitness_ensemble and fitness_reduce apply to the simulator fitness only")
+                raise ValueError("fitness_ensemble, fitness_reduce and fitness_rescore apply to the simulator fitness only")
             make_fitness("simulator", self.dim, ensemble=self.fitness_ensemble, reduce=self.fitness_reduce)
+        if not 0 <= self.fitness_rescore <= 1:
+            raise ValueError(f"fitness_rescore must be a fraction in [0, 1], got {self.fitness_rescore!r}")
+        if self.fitness_rescore and self.fitness_ensemble < 2:
+            raise ValueError("fitness_rescore needs fitness_ensemble >= 2 (the runs of a rescored body)")
 
     @staticmethod
     def _selection(dim: int, population: int) -> tuple[int, int]:
@@ -145,13 +150,53 @@ class EvolutionConfig:
                            elitism=self.elitism, sigma=self.sigma, init_scale=self.init_scale)
 
     def make_fitness(self):
+        """The fitness every body gets (with ``fitness_rescore``: the single run at dt_frac 0.9)."""
         if self.fitness == "stand-in":
             return make_fitness("stand-in", self.dim)
+        ensemble = 1 if self.fitness_rescore else self.fitness_ensemble
+        return make_fitness("simulator", self.dim, sim_overrides=self._sim_overrides(), ensemble=ensemble,
+                            reduce=self.fitness_reduce)
+
+    def _sim_overrides(self) -> dict:
         overrides = {k: v for k, v in (("sim_time", self.sim_time), ("settle_time", self.settle_time))
                      if v is not None}
         overrides["settle_early"] = self.settle_early
-        return make_fitness("simulator", self.dim, sim_overrides=overrides, ensemble=self.fitness_ensemble,
-                            reduce=self.fitness_reduce)
+        return overrides
+
+    def rescore_fitnesses(self) -> list:
+        """With ``fitness_rescore``: one single-run fitness per further ensemble member
+        (dt_frac 0.895, 0.89, ...), run on the bodies that ``rescore_top`` picks."""
+        if not self.fitness_rescore:
+            return []
+        full = make_fitness("simulator", self.dim, sim_overrides=self._sim_overrides(),
+                            ensemble=self.fitness_ensemble, reduce=self.fitness_reduce)
+        return [make_fitness("simulator", self.dim, sim_overrides={
+            **self._sim_overrides(), "dt_frac": full.sim_config(k).dt_frac}) for k in range(1, self.fitness_ensemble)]
+
+    def rescore_count(self) -> int:
+        """How many top-ranked individuals must hold a rescored fitness (0: no rescoring)."""
+        return max(1, round(self.fitness_rescore * self.population)) if self.fitness_rescore else 0
+
+    def describe_fitness(self) -> dict:
+        """The fitness function as config.json records it, with the rescoring rule if any."""
+        d = self.make_fitness().describe()
+        if self.fitness_rescore:
+            full = make_fitness("simulator", self.dim, sim_overrides=self._sim_overrides(),
+                                ensemble=self.fitness_ensemble, reduce=self.fitness_reduce)
+            d["rescore"] = {
+                "fraction": self.fitness_rescore, "top": self.rescore_count(), "runs": self.fitness_ensemble,
+                "reduce": self.fitness_reduce,
+                "dt_frac": [full.sim_config(k).dt_frac for k in range(self.fitness_ensemble)],
+                "rule": RESCORE_RULE}
+        return d
+
+
+RESCORE_RULE = (
+    "every body is simulated once at dt_frac 0.9; then, repeatedly, every body ranked in the top "
+    "`top` that holds only that single-run fitness is re-simulated at the further dt fractions and "
+    "scored by the reduce (median) of all its runs, until the top `top` all hold rescored fitness; "
+    "bodies outside it keep their single-run fitness; an elite keeps the fitness (and rescored "
+    "status) it was selected with; identical bodies share one score; empty bodies are not rescored")
 
 
 class RunFolderError(ValueError):
@@ -185,6 +230,8 @@ class _Progress:
     elapsed_s: float  # wall time of all sessions so far
     known_distance: np.ndarray | None = None  # (P,) distance of the elites carried over, NaN else
     known_diverged: np.ndarray | None = None  # (P,) their divergence flags
+    known_single: np.ndarray | None = None  # (P,) the elites' single-run fitness (fitness_rescore), NaN else
+    known_rescored: np.ndarray | None = None  # (P,) does an elite's fitness come from rescoring
 
 
 def _genome_id(p: _Progress, genome: np.ndarray) -> int:
@@ -210,7 +257,9 @@ def _save_checkpoint(out: Path, p: _Progress, shape, num_params: int):
         genomes=np.asarray(p.genomes, dtype=np.float32).reshape(-1, num_params),
         elapsed_s=np.float64(p.elapsed_s),
         known_distance=_known(p.known_distance, len(s.population), np.nan),
-        known_diverged=_known(p.known_diverged, len(s.population), False))
+        known_diverged=_known(p.known_diverged, len(s.population), False),
+        known_single=_known(p.known_single, len(s.population), np.nan),
+        known_rescored=_known(p.known_rescored, len(s.population), False))
     provenance.atomic_write_bytes(out / "checkpoint.npz", data)
 
 
@@ -224,7 +273,8 @@ def _load_checkpoint(out: Path) -> _Progress:
                      best_morphology=list(z["best_morphology"]),
                      best_genome_id=[int(i) for i in z["best_genome_id"]],
                      genomes=list(z["genomes"]), elapsed_s=float(z["elapsed_s"]),
-                     known_distance=z.get("known_distance"), known_diverged=z.get("known_diverged"))
+                     known_distance=z.get("known_distance"), known_diverged=z.get("known_diverged"),
+                     known_single=z.get("known_single"), known_rescored=z.get("known_rescored"))
 
 
 def _known(values, n: int, fill):
@@ -328,6 +378,67 @@ def evaluate_population(bodies: np.ndarray, known: np.ndarray, backend,
     return out, len(reps), len(first)
 
 
+def rescore_top(bodies: np.ndarray, ev: Evaluation, single: np.ndarray, rescored: np.ndarray, top: int,
+                members: list, backend, reduce: str = "median") -> tuple[Evaluation, np.ndarray, int, int]:
+    """Selection fitness robust to chaotic trajectories, at a fraction of an ensemble's cost.
+
+    ``ev`` holds each body's fitness so far: its single run at the paper's settings
+    (``single``), or, where ``rescored``, an ensemble score (an elite keeps the score it was
+    selected with). The rule (``RESCORE_RULE``): while some body ranked in the top ``top``
+    holds only its single-run fitness, every such body is simulated once more by each of
+    ``members`` (the further time-step fractions of the ensemble) and scored by ``reduce``
+    over its runs. A rescored hopper can fall below bodies that were never rescored; those
+    that then rank in the top are rescored in turn, so no body is selected on one lucky
+    run while a rescored one drops out. Identical bodies share one score; empty bodies are
+    final as they are (nothing to simulate).
+
+    Returns the evaluation with the selection fitness, the rescored mask, the number of
+    distinct bodies re-simulated (each by every member) and the rounds taken.
+    """
+    from .backends import REDUCTIONS
+
+    n = len(bodies)
+    flat = bodies.reshape(n, -1)
+    _, inverse = np.unique(flat, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    fitness, distance, diverged = ev.fitness.copy(), ev.distance.copy(), ev.diverged.copy()
+    done = np.asarray(rescored, dtype=bool).copy()
+    final = done | ~flat.any(axis=1)
+    # A body already rescored (an elite) gives its score to every copy of itself.
+    for i in np.flatnonzero(done):
+        same = (inverse == inverse[i]) & ~final
+        fitness[same], distance[same], diverged[same] = fitness[i], distance[i], diverged[i]
+        done[same] = final[same] = True
+    single = np.asarray(single, dtype=np.float64)
+    single_distance = ev.distance
+    fn = REDUCTIONS[reduce]
+    n_sim = rounds = 0
+    while True:
+        order = ga.ranking(fitness)[:top]
+        new = order[~final[order]]
+        if not len(new):
+            break
+        rounds += 1
+        _, first = np.unique(inverse[new], return_index=True)
+        reps = new[np.sort(first)]
+        runs = [backend.evaluate(bodies[reps], fitness=m) for m in members]
+        f = fn(np.stack([single[reps]] + [r.fitness for r in runs]), axis=0)
+        d = fn(np.stack([single_distance[reps]] + [r.distance for r in runs]), axis=0)
+        dv = diverged[reps] | np.any(np.stack([r.diverged for r in runs]), axis=0)
+        for j, i in enumerate(reps):
+            same = (inverse == inverse[i]) & ~final
+            fitness[same], distance[same], diverged[same] = f[j], d[j], dv[j]
+            done[same] = final[same] = True
+        n_sim += len(reps)
+    return Evaluation(fitness, distance, diverged), done, n_sim, rounds
+
+
+def _with_rescore(row: dict, cols: dict) -> dict:
+    """A generations.csv row with the rescoring columns before the timings."""
+    timing = {k: row.pop(k) for k in TIMING_COLUMNS}
+    return {**row, **cols, **timing}
+
+
 def _read_config(out: Path) -> tuple[EvolutionConfig, int]:
     d = json.loads((out / "config.json").read_text())
     return EvolutionConfig.from_dict(d["config"]), int(d["seed"])
@@ -357,7 +468,7 @@ def run(config: EvolutionConfig, seed: int, out, *, backend=None, progress: bool
             raise RunFolderError(f"{out} is not empty and holds no evolution run; use an empty or new folder")
         provenance.atomic_write_json(out / "config.json", {
             "config": config.to_dict(), "seed": seed, "growth": gcfg.to_dict(),
-            "num_params": gcfg.num_params, "fitness": config.make_fitness().describe()})
+            "num_params": gcfg.num_params, "fitness": config.describe_fitness()})
 
     prov_path = out / "provenance.json"
     prov = json.loads(prov_path.read_text()) if prov_path.exists() else provenance.record(config, seed)
@@ -395,9 +506,23 @@ def run(config: EvolutionConfig, seed: int, out, *, backend=None, progress: bool
                 bodies, known, backend, config.empty_fitness,
                 known_distance=p.known_distance if reuse else None,
                 known_diverged=p.known_diverged if reuse else None)
+            rescore_cols = {}
+            if config.fitness_rescore:
+                single = ev.fitness.copy()
+                verified = np.zeros(len(genomes), dtype=bool)
+                if reuse and p.known_single is not None:
+                    elite = ~np.isnan(known)
+                    single[elite] = p.known_single[elite]
+                    verified[elite] = p.known_rescored[elite]
+                ev, verified, n_rescored, rounds = rescore_top(
+                    bodies, ev, single, verified, config.rescore_count(), config.rescore_fitnesses(),
+                    backend, config.fitness_reduce)
             t2 = time.perf_counter()
             gen = p.state.generation
             b = int(ga.ranking(ev.fitness)[0])
+            if config.fitness_rescore:  # the raw (single-run) best beside the robust one
+                rescore_cols = {"best_single_run": float(single[b]), "top_single_run": float(single.max()),
+                                "rescored": int(n_rescored), "rescore_rounds": int(rounds)}
             best_so_far = max(p.best_fitness) if p.best_fitness else -np.inf
             p.best_fitness.append(float(ev.fitness[b]))
             p.best_distance.append(float(ev.distance[b]))
@@ -409,8 +534,14 @@ def run(config: EvolutionConfig, seed: int, out, *, backend=None, progress: bool
             p.known_distance[p.state.elite] = ev.distance[carried]
             p.known_diverged = np.zeros(len(genomes), dtype=bool)
             p.known_diverged[p.state.elite] = ev.diverged[carried]
+            if config.fitness_rescore:
+                p.known_single = np.full(len(genomes), np.nan)
+                p.known_single[p.state.elite] = single[carried]
+                p.known_rescored = np.zeros(len(genomes), dtype=bool)
+                p.known_rescored[p.state.elite] = verified[carried]
             t3 = time.perf_counter()
-            p.rows.append(_stats_row(gen, ev, bodies, best_so_far, n_eval, n_unique, t1 - t0, t2 - t1, t3 - t0))
+            row = _stats_row(gen, ev, bodies, best_so_far, n_eval, n_unique, t1 - t0, t2 - t1, t3 - t0)
+            p.rows.append(_with_rescore(row, rescore_cols) if rescore_cols else row)
             p.elapsed_s += t3 - t0
             if gen == config.generations - 1:  # written before the checkpoint that ends the run
                 provenance.atomic_write_bytes(out / "final_population.npz", _npz_bytes(

@@ -213,6 +213,9 @@ def test_cli_evolve_then_grow(tmp_path, capsys):
     (["evolve", "--dim", "3", "--seed", "0", "--fitness-ensemble", "0", "--out", "x"], "fitness ensemble"),
     (["evolve", "--dim", "3", "--seed", "0", "--fitness", "stand-in", "--fitness-ensemble", "3", "--out", "x"],
      "simulator fitness only"),
+    (["evolve", "--dim", "3", "--seed", "0", "--fitness", "stand-in", "--fitness-rescore", "0.2", "--out", "x"],
+     "simulator fitness only"),
+    (["evolve", "--dim", "3", "--seed", "0", "--fitness-rescore", "2", "--out", "x"], "fraction"),
 ])
 def test_cli_errors_are_one_line(argv, message, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
@@ -321,3 +324,85 @@ def test_fitness_ensemble_settings_are_checked():
     # a run folder written before these fields existed still reads as the same config
     old = {k: v for k, v in EvolutionConfig.paper(3).to_dict().items() if not k.startswith("fitness_")}
     assert EvolutionConfig.from_dict(old) == EvolutionConfig.paper(3)
+
+
+class _ByVoxels:
+    """A fake rescoring run: the fitness is looked up by the body's voxel count."""
+
+    def __init__(self, table):
+        self.table = table
+
+    def __call__(self, bodies):
+        v = (bodies.reshape(len(bodies), -1) > 0).sum(1)
+        f = np.array([self.table[int(k)] for k in v], dtype=np.float64)
+        return backends.Evaluation(f, f + 1.0, np.zeros(len(bodies), dtype=bool))
+
+
+def _bodies_with_voxel_counts(counts):
+    bodies = np.zeros((len(counts), 1, 7, 7), np.uint8)
+    for i, c in enumerate(counts):
+        bodies[i].reshape(-1)[:c] = 1
+    return bodies
+
+
+def test_rescore_top_rescores_until_the_top_holds_only_rescored_fitness():
+    # Bodies 1..5 voxels (body 5 is a copy of body 3); single-run fitness falls with the index.
+    bodies = _bodies_with_voxel_counts([1, 2, 3, 4, 5, 3])
+    single = np.array([10.0, 9.0, 8.0, 7.0, 6.0, 8.0])
+    ev = backends.Evaluation(single.copy(), single + 1.0, np.zeros(6, dtype=bool))
+    # Body 0 is a chaotic hopper (its other runs go 1 and 2), the others are steady.
+    members = [_ByVoxels({1: 1.0, 2: 9.0, 3: 8.0, 4: 7.0, 5: 6.0}),
+               _ByVoxels({1: 2.0, 2: 9.0, 3: 8.5, 4: 7.0, 5: 6.0})]
+    backend = _Counting(backends.StandInFitness(2))
+    backend.evaluate = lambda b, fitness=None: (backend.seen.append(len(b)), fitness(b))[1]
+    out, done, n_sim, rounds = evolve.rescore_top(bodies, ev, single, np.zeros(6, bool), 2, members, backend)
+    # Round 1 rescores bodies 0 and 1; the hopper drops to median(10, 1, 2) = 2, so body 2 (and
+    # its copy, body 5) now rank in the top 2 on one run: round 2 rescores them.
+    assert rounds == 2 and n_sim == 3 and backend.seen == [2, 2, 1, 1]
+    np.testing.assert_array_equal(out.fitness, [2.0, 9.0, 8.0, 7.0, 6.0, 8.0])
+    np.testing.assert_array_equal(done, [True, True, True, False, False, True])
+    assert out.distance[0] == 3.0  # median of the runs' distances (11, 2, 3)
+    top = evolve.ga.ranking(out.fitness)[:2]
+    assert done[top].all()
+    # A body already rescored (an elite) keeps its score and lends it to its copies.
+    was = np.array([False, False, True, False, False, False])
+    ev2 = backends.Evaluation(np.array([10.0, 9.0, 4.5, 7.0, 6.0, 8.0]), single + 1.0, np.zeros(6, dtype=bool))
+    out2, done2, _, _ = evolve.rescore_top(bodies, ev2, single, was, 2, members, backend)
+    assert out2.fitness[2] == out2.fitness[5] == 4.5 and done2[5]
+
+
+def test_rescore_settings_are_checked_and_recorded():
+    with pytest.raises(ValueError, match="fitness_ensemble >= 2"):
+        EvolutionConfig.paper(3, fitness_rescore=0.2)
+    with pytest.raises(ValueError, match="fraction"):
+        EvolutionConfig.paper(3, fitness_rescore=1.5, fitness_ensemble=3)
+    with pytest.raises(ValueError, match="simulator fitness only"):
+        EvolutionConfig.paper(3, fitness="stand-in", fitness_rescore=0.2, fitness_ensemble=3)
+    cfg = EvolutionConfig.paper(3, fitness_rescore=0.2, fitness_ensemble=3)
+    assert cfg.rescore_count() == 20 and cfg.make_fitness().ensemble == 1
+    assert [m.sim_config().dt_frac for m in cfg.rescore_fitnesses()] == [0.895, 0.89]
+    d = cfg.describe_fitness()["rescore"]
+    assert d["dt_frac"] == [0.9, 0.895, 0.89] and d["top"] == 20 and "top" in d["rule"]
+    assert EvolutionConfig.from_dict(cfg.to_dict()) == cfg
+
+
+@pytest.mark.slow
+def test_a_rescored_run_resumes_exactly_and_rescoring_everyone_is_the_ensemble(tmp_path):
+    _sim_or_skip()
+    toy = dict(population=6, generations=3, sim_time=0.03, settle_time=0.01, fitness_ensemble=3)
+    config = EvolutionConfig.paper(3, "ff", fitness_rescore=0.34, **toy)
+    full = evolve.run(config, 5, tmp_path / "full", progress=False)
+    part = tmp_path / "part"
+    evolve.run(config, 5, part, progress=False, stop_after=1)
+    evolve.run(config, 5, part, progress=False)
+    _assert_same(_results(full), _results(part))
+    t = pd.read_csv(full / "generations.csv")
+    assert {"best_single_run", "top_single_run", "rescored", "rescore_rounds"} <= set(t.columns)
+    assert (t["top_single_run"] >= t["best_single_run"]).all()
+    assert json.loads((full / "config.json").read_text())["fitness"]["rescore"]["top"] == 2
+    # Rescoring the whole population is the ensemble fitness, body for body.
+    every = evolve.run(EvolutionConfig.paper(3, "ff", fitness_rescore=1.0, **toy), 5, tmp_path / "every",
+                       progress=False)
+    ens = evolve.run(EvolutionConfig.paper(3, "ff", **toy), 5, tmp_path / "ens", progress=False)
+    cols = ["best", "mean", "median", "best_so_far", "best_distance", "diverged"]
+    pd.testing.assert_frame_equal(pd.read_csv(every / "generations.csv")[cols], pd.read_csv(ens / "generations.csv")[cols])
