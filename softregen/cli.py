@@ -338,6 +338,7 @@ def _add_regrow(sub):
     p.add_argument("--locomotion", action="store_true",
                    help="also simulate original, damaged and regrown bodies (softregen.sim)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--quiet", action="store_true", help="no progress bar (--damage all)")
     p.set_defaults(func=_cmd_regrow)
 
 
@@ -396,9 +397,12 @@ def _regrow_all(args, model, payload):
 
     if args.trials < 1:
         raise UserError("--trials must be >= 1")
+    bar = _stages(["evaluate"] + ["locomotion"] * args.locomotion, args.quiet)
+    bar.set_description(f"growth, six cuts, stability ({args.trials} trials)")
     res = train.evaluate(model, payload["target"], trials=args.trials, grow_steps=args.grow_steps,
                          regrow_steps=args.steps, stability_steps=args.stability_steps, seed=args.seed,
                          cell=payload["seed_cell"])
+    bar.update()
     grows_nothing = not any(res["growth"]["voxels"])
     res["grows_nothing"] = grows_nothing
     if grows_nothing:
@@ -411,6 +415,7 @@ def _regrow_all(args, model, payload):
     if args.locomotion:
         if not metrics.sim_available():
             raise UserError("--locomotion needs the simulator (softregen.sim), which is not available")
+        bar.set_description("locomotion")
         target = payload["target"]
         kinds = list(res["damage"])
         bodies = [target] + [np.array(res["damage"][k][e], np.uint8) for k in kinds
@@ -422,6 +427,8 @@ def _regrow_all(args, model, payload):
             print(f"softregen regrow: warning: locomotion skipped, the simulator failed ({msg})", file=sys.stderr)
             res["locomotion_error"] = msg
             d = None
+    bar.update(args.locomotion)
+    bar.close()
     if args.locomotion and d is not None:
         res["locomotion"] = {"original": d[0]}
         for i, k in enumerate(kinds):
@@ -509,6 +516,7 @@ def _add_simulate(sub):
     p.add_argument("--settle-early", action="store_true", help="end settling once a body is at rest")
     p.add_argument("--gif", type=Path, default=None, metavar="DIR", help="write DIR/<robot>.gif of each run")
     p.add_argument("--json", action="store_true", help="one JSON object per robot")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_simulate)
 
 
@@ -527,12 +535,17 @@ def _cmd_simulate(args):
         name = args.preset if args.preset != "auto" else ("paper-2d" if m.shape[0] == 1 else "paper-3d")
         groups.setdefault(name, []).append(i)
     rows = [None] * len(bodies)
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=len(bodies), unit="robot", disable=args.quiet, file=sys.stderr, leave=False)
     for name, idx in groups.items():
         try:
             config = SimConfig.preset(name, **overrides)
         except ValueError as e:
             raise UserError(str(e)) from None
+        bar.set_description(f"{name}: {len(idx)} robots in one batch")
         res = simulate([bodies[i] for i in idx], config)
+        bar.update(len(idx))
         for k, i in enumerate(idx):
             rows[i] = {"file": args.robots[i], "preset": name, "distance": float(res.distance[k]),
                        "fitness": float(res.fitness[k]), "diverged": bool(res.diverged[k]),
@@ -545,6 +558,7 @@ def _cmd_simulate(args):
                 path = args.robots[i]
                 stem = path.split("#")[-1] if "#" in path else Path(path).stem
                 rows[i]["gif"] = str(render.write_gif(args.gif / f"{stem}.gif", tr["pos"], m[m > 0], times=tr["t"]))
+    bar.close()
     for row in rows:
         print(json.dumps(row) if args.json else
               f"{row['file']}: distance {row['distance']:.4f} voxel lengths, fitness {row['fitness']:.4f}, "

@@ -172,6 +172,46 @@ def test_the_html_file_needs_no_network(tmp_path):
     assert "Plotly.newPlot" in html and len(html) > 1_000_000  # plotly.js itself is inside
 
 
+# --- GIFs ----------------------------------------------------------------------------------------
+
+def gif_frames(path) -> list[np.ndarray]:
+    from PIL import Image, ImageSequence
+
+    with Image.open(path) as im:
+        return [np.asarray(f.convert("RGB")).astype(float) for f in ImageSequence.Iterator(im)]
+
+
+def test_locomotion_gif_shows_the_colours_and_the_body_moving(tmp_path):
+    m = four_material_body()
+    m[0] = 3  # no soft voxel
+    pos, t = sliding(m, frames=30, step=0.1)
+    render.locomotion_gif(tmp_path / "walk.gif", m, pos, t, settle_time=0.1, max_frames=8, title="test")
+    frames = gif_frames(tmp_path / "walk.gif")
+    assert 2 <= len(frames) <= 10
+    for k in (2, 3, 4):
+        assert pixels_of(frames[0], k) > 50, f"cell type {k}'s colour is missing"
+    assert pixels_of(frames[0], 1) < 10
+    assert (np.abs(frames[0] - frames[-1]).max(axis=2) > 30).sum() > 200  # it moved (and the caption changed)
+
+
+def test_regrowth_gif_holds_the_first_the_cut_and_the_last_frame(tmp_path):
+    m = four_material_body()
+    cut = m.copy()
+    cut[:, :, :2] = 0
+    states, labels = [m, cut, m], ["grown", "left damage", "regrown"]
+    render.regrowth_gif(tmp_path / "r.gif", states, labels, hold=3, fps=6)
+    frames = gif_frames(tmp_path / "r.gif")
+    from PIL import Image, ImageSequence
+
+    with Image.open(tmp_path / "r.gif") as im:
+        durations = [f.info["duration"] for f in ImageSequence.Iterator(im)]
+    # 3 x 3 frames at 6 per second; the GIF writer merges repeated frames into longer ones
+    assert len(frames) == 3 and sum(durations) == pytest.approx(9 * 1000 / 6, abs=3)
+    assert (np.abs(frames[0] - frames[1]).max(axis=2) > 30).sum() > 200  # the cut shows
+    with pytest.raises(ValueError, match="labels"):
+        render.regrowth_gif(tmp_path / "x.gif", states, labels[:2])
+
+
 # --- the command ---------------------------------------------------------------------------------
 
 def test_view_writes_a_body_and_a_cached_trajectory(tmp_path, capsys):
@@ -196,6 +236,20 @@ def test_view_of_a_model_shows_regrowth(tmp_path, capsys):
     assert main(["view", str(path), "--damage", "top", "--grow-steps", "4", "--steps", "4", "--every", "2",
                  "--out", str(tmp_path / "r.html"), "--quiet"]) == 0
     assert "6 frames" in capsys.readouterr().out  # g0 g2 g4, cut, r2 r4
+
+
+def test_progress_shows_on_stderr_and_quiet_silences_it(tmp_path, capsys):
+    np.save(tmp_path / "body.npy", four_material_body())
+    base = ["view", str(tmp_path / "body.npy"), "--out", str(tmp_path / "b.html")]
+    assert main(base) == 0
+    assert "stages" in capsys.readouterr().err
+    assert main(base + ["--quiet"]) == 0
+    assert capsys.readouterr().err == ""
+    sim = ["simulate", str(tmp_path / "body.npy"), str(tmp_path / "body.npy"), "--sim-time", "0.002", "--json"]
+    assert main(sim) == 0
+    assert "2/2" in capsys.readouterr().err
+    assert main(sim + ["--quiet"]) == 0
+    assert capsys.readouterr().err == ""
 
 
 @pytest.mark.parametrize("argv,message", [
