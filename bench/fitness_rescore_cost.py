@@ -38,8 +38,23 @@ def late_population(run_path, population: int, sigma: float, seed: int) -> np.nd
     return np.concatenate([parents, kids]).astype(np.float32)
 
 
-def run_path(config: evolve.EvolutionConfig, pop: np.ndarray, generations: int, seed: int) -> list[dict]:
-    """The generation loop of evolve.run, timed; returns one row per generation."""
+COMPILE_S = [0.0]  # kernel compilation inside the simulator calls, not counted
+
+
+def _count_compiles():
+    import softregen.sim as sim
+
+    inner = sim.simulate
+
+    def simulate(*a, **kw):
+        res = inner(*a, **kw)
+        COMPILE_S[0] += res.compile_s
+        return res
+    sim.simulate = simulate
+
+
+def run_path(config: evolve.EvolutionConfig, pop: np.ndarray, generations: int, seed: int):
+    """The generation loop of evolve.run, timed; yields one row per generation."""
     from softregen.backends import LocalBackend
 
     gcfg, params = config.growth_config(), config.ga_params()
@@ -47,10 +62,9 @@ def run_path(config: evolve.EvolutionConfig, pop: np.ndarray, generations: int, 
     state = ga.GAState(0, pop, np.full(n, np.nan), np.full(n, -1), np.zeros(n, bool), seed)
     backend = LocalBackend(config.make_fitness())
     known_d = known_s = known_r = None
-    rows = []
     for g in range(generations):
         bodies = growth.grow(state.population, gcfg, threads=1).morphology
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), COMPILE_S[0]
         ev, n_eval, _ = evolve.evaluate_population(bodies, state.fitness, backend, config.empty_fitness,
                                                    known_distance=known_d)
         n_res = 0
@@ -62,10 +76,10 @@ def run_path(config: evolve.EvolutionConfig, pop: np.ndarray, generations: int, 
                 single[elite], verified[elite] = known_s[elite], known_r[elite]
             ev, verified, n_res, _ = evolve.rescore_top(bodies, ev, single, verified, config.rescore_count(),
                                                         config.rescore_fitnesses(), backend, config.fitness_reduce)
-        sim_s = time.perf_counter() - t0
+        sim_s = time.perf_counter() - t0 - (COMPILE_S[0] - c0)
         b = int(ga.ranking(ev.fitness)[0])
-        rows.append({"generation": g, "simulated": n_eval, "rescored": n_res, "sim_s": sim_s,
-                     "best": float(ev.fitness[b]), "voxels": int((bodies[b] > 0).sum())})
+        yield {"generation": g, "simulated": n_eval, "rescored": n_res, "sim_s": sim_s,
+               "compile_s": COMPILE_S[0] - c0, "best": float(ev.fitness[b]), "voxels": int((bodies[b] > 0).sum())}
         state = ga.tell(state, params, ev.fitness)
         carried = state.parents[state.elite]
         known_d = np.full(n, np.nan)
@@ -73,7 +87,6 @@ def run_path(config: evolve.EvolutionConfig, pop: np.ndarray, generations: int, 
         if config.fitness_rescore:
             known_s, known_r = np.full(n, np.nan), np.zeros(n, bool)
             known_s[state.elite], known_r[state.elite] = single[carried], verified[carried]
-    return rows
 
 
 def main(argv=None):
@@ -87,17 +100,22 @@ def main(argv=None):
     from softregen.sim import SimConfig, simulate
 
     simulate([np.ones((1, 2, 2), np.uint8)], SimConfig.paper_3d(sim_time=0.002, settle_time=0.001))  # start-up
+    _count_compiles()
     single = evolve.EvolutionConfig.paper(3, "ff")
     rescored = single.replace(fitness_rescore=args.fraction, fitness_ensemble=args.ensemble)
     pop = late_population(args.run, single.population, single.sigma, args.seed)
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs; population {len(pop)} from the late "
           f"bests of {args.run}; rescore top {rescored.rescore_count()} by {args.ensemble} runs")
-    out = {}
-    for name, cfg in (("single run", single), (f"rescore {args.fraction}", rescored)):
-        out[name] = run_path(cfg, pop, args.generations, args.seed)
-        for r in out[name]:
+    paths = {"single run": single, f"rescore {args.fraction}": rescored}
+    loops = {name: run_path(cfg, pop, args.generations, args.seed) for name, cfg in paths.items()}
+    out = {name: [] for name in paths}
+    for _ in range(args.generations):  # the two paths alternate, so that load changes hit both alike
+        for name, loop in loops.items():
+            r = next(loop)
+            out[name].append(r)
             print(f"{name:>14} gen {r['generation']}: simulated {r['simulated']:3d}, rescored {r['rescored']:3d}, "
-                  f"{r['sim_s']:6.1f} s; best {r['best']:.2f} ({r['voxels']} voxels)", flush=True)
+                  f"{r['sim_s']:6.1f} s (+{r['compile_s']:.1f} s compiling); best {r['best']:.2f} "
+                  f"({r['voxels']} voxels)", flush=True)
     (a, ra), (b, rb) = out.items()
     sa, sb = sum(r["sim_s"] for r in ra), sum(r["sim_s"] for r in rb)
     na = sum(r["simulated"] for r in ra)

@@ -11,7 +11,9 @@ picked from evolution runs by a written rule:
    physics integrated differently, wider apart than the ensemble evolution may have selected
    on), and its robust distance is the median of the five.
 2. **Walks well.** The robust distance is at least ``min_distance`` (default 20 voxel lengths;
-   the best robots of Voxelyze's random reference sets travel about 15).
+   the best robots of Voxelyze's random reference sets travel about 15), and the body is one
+   face-connected piece (a regeneration target is one robot: train-regen's
+   ``--largest-component`` then changes nothing).
 3. **Shape: the number of feet**, the face-connected patches of voxels in the body's lowest
    layer (what stands on the floor at rest): biped 2, tripod 3, multiped 4 or more
    (monoped 1).
@@ -38,8 +40,8 @@ from . import morphology
 ROBUST_DT_FRAC = (0.9, 0.85, 0.8, 0.75, 0.7)  # time-step fractions of the robust distance
 MIN_DISTANCE = 20.0  # voxel lengths: "walks well" (the reference sets' best travel about 15)
 CLASSES = ("biped", "tripod", "multiped")  # the paper's three targets, by number of feet
-RULE = ("robust distance = median distance over dt_frac {fractions}; keep bodies with robust distance "
-        ">= {min_distance}; feet = face-connected patches of the lowest layer (biped 2, tripod 3, "
+RULE = ("robust distance = median distance over dt_frac {fractions}; keep one-piece bodies with robust "
+        "distance >= {min_distance}; feet = face-connected patches of the lowest layer (biped 2, tripod 3, "
         "multiped >= 4, monoped 1); per class the highest robust distance (ties: narrower range, then "
         "earlier); a class without a body is filled by the best body with a number of feet not yet picked")
 
@@ -96,7 +98,7 @@ class Candidate:
 def pick(candidates, min_distance: float = MIN_DISTANCE) -> list[tuple[str, Candidate]]:
     """The three targets by the module's rule: ``[(class, candidate)]`` for biped, tripod, multiped."""
     cands = _distinct(candidates)
-    ok = [c for c in cands if c.robust_distance >= min_distance and c.feet > 0]
+    ok = [c for c in cands if c.robust_distance >= min_distance and morphology.components(c.morphology)[1] == 1]
     order = sorted(range(len(ok)), key=lambda i: (-ok[i].robust_distance, ok[i].spread, i))
     ranked = [ok[i] for i in order]
     picks: dict[str, Candidate] = {}

@@ -64,7 +64,9 @@ def test_pick_takes_the_best_walker_of_each_class():
 
 def test_pick_drops_slow_bodies_and_duplicates_and_fills_a_missing_class():
     slow_tripod = _cand(TRIPOD, 12, 12, 12)  # below the 20-voxel-length bar
-    c = [_cand(BIPED, 30, 30, 30), _cand(BIPED, 30, 30, 30, gen=5), slow_tripod,
+    two_pieces = TRIPOD.copy()
+    two_pieces[6, 6, 6] = SOFT
+    c = [_cand(BIPED, 30, 30, 30), _cand(BIPED, 30, 30, 30, gen=5), slow_tripod, _cand(two_pieces, 40, 40, 40),
          _cand(MULTIPED, 28, 27, 29), _cand(SLAB, 22, 22, 22)]
     picks = targets.pick(c)
     assert [cls for cls, _ in picks] == ["biped", "tripod", "multiped"]
@@ -92,3 +94,31 @@ def test_write_targets_round_trips_the_bodies_and_records_where_they_came_from(t
         assert info["run"] == "r" and info["class"] == cls and info["feet"] == c.feet
         assert info["robust_distance"] == c.robust_distance and info["dt_frac"] == [0.9, 0.85, 0.8]
         assert info["voxels"] == morphology.num_voxels(c.morphology) and "lowest layer" in info["rule"]
+
+
+def test_pick_targets_errors_are_one_line(tmp_path, capsys):
+    from softregen import cli
+
+    assert cli.main(["pick-targets", str(tmp_path / "nowhere"), "--out", str(tmp_path / "t")]) == 2
+    assert "not an evolution run folder" in capsys.readouterr().err
+    assert cli.main(["pick-targets", str(tmp_path), "--per-run", "0", "--out", str(tmp_path / "t")]) == 2
+    assert "--per-run" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_candidates_are_a_runs_distinct_best_bodies_with_their_distances(tmp_path):
+    pytest.importorskip("taichi")
+    from softregen import evolve
+
+    cfg = evolve.EvolutionConfig.paper(3, "ff", population=8, generations=4, fitness="stand-in", empty_fitness=-20.0)
+    out = evolve.run(cfg, 1, tmp_path / "run", progress=False)
+    found = targets.run_candidates(out, per_run=3)
+    run = evolve.load_run(out)
+    assert 1 <= len(found) <= 3 and len({m.tobytes() for m, *_ in found}) == len(found)
+    for m, name, g, f in found:
+        assert name == "run" and np.array_equal(run.best["morphology"][g], m) and f == run.best["fitness"][g]
+        assert not any(np.array_equal(run.best["morphology"][h], m) for h in range(g))  # first generation
+    assert [f for *_, f in found] == sorted((f for *_, f in found), reverse=True)
+    cands = targets.candidates_from_runs([out], per_run=3, fractions=(0.9, 0.8), sim_time=0.02, settle_time=0.01)
+    assert [len(c.distances) for c in cands] == [2] * len(found)
+    assert all(np.isfinite(c.distances).all() for c in cands)
