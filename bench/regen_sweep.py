@@ -43,10 +43,10 @@ CUTS = ("left", "right", "top", "bottom", "front", "back")
 BEFORE = ["--last-layer-init", "normal", "--seed-placement", "centre", "--max-restarts", "0"]
 
 
-def targets(per_file: int, min_voxels: int) -> list[tuple[str, str]]:
+def targets(per_file: int, min_voxels: int, files=FILES) -> list[tuple[str, str]]:
     """(name, FILE.json#ID) of the sweep's targets, in file order."""
     out = []
-    for fname in FILES:
+    for fname in files:
         path = ROOT / "reference" / "voxelyze" / fname
         robots = json.loads(path.read_text())["robots"]
         picked = 0
@@ -61,6 +61,17 @@ def targets(per_file: int, min_voxels: int) -> list[tuple[str, str]]:
     return out
 
 
+TERMINAL = ("similarity_threshold", "steps", "pool_died", "grows_nothing")
+
+
+def finished(folder: Path, args) -> bool:
+    """Trained to a terminal stop and, where there is a model and evaluation is asked for, evaluated."""
+    summary = folder / "summary.json"
+    if not summary.exists() or json.loads(summary.read_text()).get("stop") not in TERMINAL:
+        return False
+    return args.train_only or not (folder / "model.pt").exists() or (folder / "eval.json").exists()
+
+
 def softregen() -> str:
     exe = Path(sys.executable).with_name("softregen")
     return str(exe) if exe.exists() else "softregen"
@@ -72,8 +83,8 @@ def run_target(name: str, spec: str, args) -> dict:
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
     row = {"target": name}
     t0 = time.perf_counter()
-    if not (folder / "summary.json").exists() or not json.loads((folder / "summary.json").read_text()).get(
-            "stop") in ("similarity_threshold", "steps", "pool_died", "grows_nothing"):
+    summary_path = folder / "summary.json"
+    if not summary_path.exists() or json.loads(summary_path.read_text()).get("stop") not in TERMINAL:
         cmd = [softregen(), "train-regen", spec, "--largest-component", "--out", str(folder), "--seed",
                str(args.seed), "--steps", str(args.steps), "--threads", "1", "--quiet"]
         cmd += BEFORE if args.before else []
@@ -88,7 +99,7 @@ def run_target(name: str, spec: str, args) -> dict:
                it_per_s=summary.get("it_per_s"), batch_similarity=summary.get("mean_similarity_last_window"))
     cfg = json.loads((folder / "config.json").read_text())
     row["voxels"] = int(sum(c != "0" for layer in cfg["target_layers"] for c in layer))
-    if (folder / "model.pt").exists():
+    if (folder / "model.pt").exists() and not (args.train_only and not (folder / "eval.json").exists()):
         ev = folder / "eval.json"
         t1 = time.perf_counter()
         if not ev.exists():
@@ -100,11 +111,20 @@ def run_target(name: str, spec: str, args) -> dict:
         s = json.loads(ev.read_text())["summary"]
         cuts = [s[c] for c in CUTS]
         row.update(growth=s["growth_final"], cuts_mean=float(np.mean(cuts)), cuts_min=float(np.min(cuts)),
-                   stability=s.get("stability"))
+                   stability=s.get("stability"), **{f"cut_{c}": s[c] for c in CUTS})
     print(f"{name}: {row['stop']} at step {row['steps']}, restarts {row['restarts']}, "
           f"growth {row.get('growth', float('nan')):.4f}, cuts {row.get('cuts_mean', float('nan')):.4f}",
           flush=True)
     return row
+
+
+def degenerate_cuts(folder: Path) -> str:
+    """The cuts that leave no voxel of the target (nothing any NCA could regrow from)."""
+    cfg = json.loads((folder / "config.json").read_text())
+    from softregen import damage
+
+    m = morphology.from_layers(cfg["target_layers"], cfg["target_shape_zyx"])
+    return ",".join(c for c in CUTS if not (m * ~damage.mask_for(c, m.shape)).any())
 
 
 def passes(r) -> bool:
@@ -120,14 +140,28 @@ def main():
     ap.add_argument("--steps", type=int, default=20000, help="step budget of each training")
     ap.add_argument("--jobs", type=int, default=2, help="trainings at a time (one thread each)")
     ap.add_argument("--before", action="store_true", help="the training defaults before issue 11")
+    ap.add_argument("--train-only", action="store_true", help="skip the evaluation of targets not yet evaluated")
+    ap.add_argument("--files", choices=("both", "3d", "3d_legged"), default="both", help="reference files to draw from")
+    ap.add_argument("--report-only", action="store_true",
+                    help="tabulate the targets whose folders are finished; train nothing")
     ap.add_argument("--out", default=str(ROOT / "runs" / "regen_sweep"))
     args = ap.parse_args()
-    todo = targets(args.per_file, args.min_voxels)
+    files = FILES if args.files == "both" else (f"voxelyze_{args.files}_calibration.json",)
+    todo = targets(args.per_file, args.min_voxels, files)
+    if args.report_only:
+        todo = [t for t in todo if finished(Path(args.out) / t[0], args)]
     t0 = time.perf_counter()
     with ThreadPoolExecutor(args.jobs) as ex:
         rows = list(ex.map(lambda t: run_target(*t, args), todo))
     df = pd.DataFrame(rows)
     df["pass"] = [passes(r) for r in rows]
+    df["degenerate_cuts"] = [degenerate_cuts(Path(args.out) / r["target"]) for r in rows]
+    # the same test over the cuts that leave something to regrow from
+    ok = []
+    for r, bad in zip(rows, df["degenerate_cuts"]):
+        kept = [r[f"cut_{c}"] for c in CUTS if c not in bad.split(",")] if r.get("growth") is not None else []
+        ok.append(bool(kept) and passes({**r, "cuts_mean": float(np.mean(kept)), "cuts_min": float(np.min(kept))}))
+    df["pass_without_degenerate"] = ok
     out = Path(args.out)
     df.to_csv(out / "results.csv", index=False)
     md = df.to_markdown(index=False, floatfmt=".4f")
@@ -135,7 +169,8 @@ def main():
     print(md)
     died = int(df["stop"].isin(["pool_died", "grows_nothing"]).sum())
     print(f"\n{len(df)} targets ({'before issue 11' if args.before else 'defaults'}, seed {args.seed}): "
-          f"{int(df['pass'].sum())} pass, {died} died, {int(df['restarts'].sum())} restarts; "
+          f"{int(df['pass'].sum())} pass ({int(df['pass_without_degenerate'].sum())} over the cuts that leave a "
+          f"voxel), {died} died, {int(df['restarts'].sum())} restarts; "
           f"wall {time.perf_counter() - t0:.0f} s for this invocation")
 
 
