@@ -232,7 +232,7 @@ def regen_targets(kind: str = "regen") -> tuple[Target, ...]:
 
 # --- one loader per kind of cached run ------------------------------------------------------
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Trajectory:
     """A simulated run of one body (``softregen grow --trajectory``, ``evolve.simulate_trajectory``):
     ``t`` (F,) s, ``pos`` (F, voxels, 3) voxel lengths, ``material`` (voxels,), distance."""
@@ -257,14 +257,6 @@ class Trajectory:
                 return cls.from_dict(z)
         except (OSError, KeyError, ValueError) as e:
             raise CacheError(f"corrupt cached result {path} ({e}); rebuild it with: {rebuild}") from None
-
-    @classmethod
-    def simulate(cls, body, dim: int = 3, *, record_every: int = 500, **sim_overrides) -> "Trajectory":
-        """Simulate ``body`` at the paper's settings (full settle, as the cached distances)."""
-        from .evolve import simulate_trajectory
-
-        sim_overrides.setdefault("settle_early", False)
-        return cls.from_dict(simulate_trajectory(body, dim, record_every=record_every, **sim_overrides))
 
     @property
     def empty(self) -> bool:
@@ -312,7 +304,7 @@ def simulate_trajectories(bodies, *, record_every: int = 500, **sim_overrides) -
     return out
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class EvolutionRun:
     """A run folder of ``softregen evolve`` (``data/evolution/<run>``: Figs. 3-4), loaded."""
 
@@ -349,7 +341,7 @@ class EvolutionRun:
 
     @property
     def scale(self) -> str:
-        """"population x generations done", e.g. "100 x 300"."""
+        """Population x generations done, e.g. "100 x 300"."""
         return f"{self.config.population} x {len(self.generations)}"
 
     @property
