@@ -64,6 +64,8 @@ build/notebooks/fig_regeneration.ipynb: $(wildcard data/regen/*/eval.json data/r
 build/notebooks/table_similarity.ipynb: $(wildcard data/regen/*/eval.json) $(TARGETS_JSON)
 build/notebooks/table_locomotion_recovery.ipynb: $(wildcard data/regen/*/eval.json) $(TARGETS_JSON)
 build/notebooks/fig_sim_fidelity.ipynb: $(wildcard data/sim_fidelity/*.json)
+build/notebooks/fig_animations.ipynb: $(wildcard data/evolution/2d_ff_p300_g500_s0/best_trajectory.npz \
+  data/evolution/3d_ff_p100_g300_s0/best_trajectory.npz data/regen/*/model.pt data/regen/*/config.json)
 
 test: $(STAMP)
 	$(PY) -m pytest

@@ -132,3 +132,25 @@ for r in shown:
 robustness = pd.DataFrame(rows).round(2)
 paper.save_table(robustness, "fig4_robustness_3d")
 robustness
+
+# %% [markdown]
+# ## (c) in 3D: turn the robots around
+# The same best bodies, each in a scene of its own (drag to turn, scroll to zoom), then the gait
+# of the first as an animation (press play or drag the slider; the view follows the body over a
+# checkerboard of one-voxel squares). `softregen view RUN/best_trajectory.npz --out robot.html`
+# writes the same view as one file for any browser.
+
+# %%
+from softregen import view
+
+view.notebook_mode()
+
+moving = [(r.name, r.trajectory()) for r in shown]
+moving = [(name, tr) for name, tr in moving if not tr.empty]
+if moving:
+    view.gallery_figure([tr.morphology for _, tr in moving], [name for name, _ in moving]).show()
+    name, tr = moving[0]
+    fig = view.locomotion_figure(tr.morphology, tr.pos, tr.t, settle_time=tr.settle_time, max_frames=100,
+                                 title=name)
+    fig.update_layout(height=520)
+    fig.show()

@@ -71,3 +71,14 @@ for name, ev in evals.items():
     print(f"{name}: after {ev['grow_steps']} steps similarity {np.mean(g['final']):.4f} "
           f"(min {np.min(g['final']):.4f}); exact match in {len(exact)}/{ev['trials']} trials"
           + (f", first at step {min(exact)}" if exact else ""))
+
+# %% [markdown]
+# ## The targets in 3D
+# Each target body in a scene of its own: drag to turn it, scroll to zoom.
+
+# %%
+from softregen import view
+
+view.notebook_mode()
+
+view.gallery_figure([payload["target"] for _, payload in models.values()], list(models))

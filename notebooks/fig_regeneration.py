@@ -77,3 +77,23 @@ axes[0][0].set_ylabel("similarity to target")
 axes[0][0].legend(frameon=False, ncol=2)
 fig.tight_layout()
 paper.save_figure(fig, "fig_regeneration")
+
+# %% [markdown]
+# ## Regrowth in 3D
+# Each body grown from its seed, cut on the left and regrown, as an animation to turn around
+# (press play or drag the slider; the caption gives the similarity to the target). The runs use
+# seed 0, as `softregen regrow MODEL --damage left` and `softregen view MODEL --damage left` do.
+
+# %%
+from softregen import view
+
+view.notebook_mode()
+
+for name, (model, payload) in models.items():
+    states, labels, ticks = view.regrowth_history(model, payload["target"], "left", seed=0,
+                                                  cell=payload["seed_cell"], every=5 if SCALE != "tiny" else 2,
+                                                  grow_steps=evals[name]["grow_steps"],
+                                                  regrow_steps=evals[name]["regrow_steps"])
+    fig = view.regrowth_figure(states, labels, ticks=ticks, title=name)
+    fig.update_layout(height=480)
+    fig.show()

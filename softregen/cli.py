@@ -653,8 +653,7 @@ def _cmd_view(args):
             seed=args.seed, every=args.every, cell=payload["seed_cell"])
         bar.update(); bar.set_description("draw")
         name = str(payload.get("target_name") or Path(src).parent.name).split("#")[-1]
-        fig = view.regrowth_figure(states, labels, ticks=ticks,
-                                   title=name + (f", {args.damage} damage" if args.damage else ""))
+        fig = view.regrowth_figure(states, labels, ticks=ticks, title=name)  # the labels name the damage
         frames = len(states)
         note = labels[-1]
     else:

@@ -329,6 +329,38 @@ def surface_mesh(morphology, pos=None, *, rotate: bool = True) -> SurfaceMesh:
     return SurfaceMesh((total / count[:, None, None]).transpose(1, 0, 2), quads_v, qtype)
 
 
+# --- frames and distance of a recorded run ----------------------------------------------------
+
+def pick_frames(times, max_frames: int, *, settle_time: float = 0.0, settle_frames: int = 10) -> np.ndarray:
+    """Indices of at most ``max_frames`` recorded frames, evenly spaced in time: up to
+    ``settle_frames`` of them while the body settles (nothing moves but gravity), the rest
+    once the muscles act, and always the first and last frame."""
+    t = np.asarray(times, float)
+    if len(t) <= max_frames:
+        return np.arange(len(t))
+    cut = int(np.searchsorted(t, settle_time))
+    n_settle = min(settle_frames, cut, max_frames // 4) if cut > 0 else 0
+    picks = []
+    if n_settle:
+        picks.append(np.searchsorted(t, np.linspace(t[0], t[cut - 1], n_settle)))
+    targets = np.linspace(t[min(cut, len(t) - 1)], t[-1], max_frames - n_settle)
+    picks.append(np.searchsorted(t, targets))
+    idx = np.unique(np.clip(np.concatenate(picks), 0, len(t) - 1))
+    return np.unique(np.concatenate([[0], idx, [len(t) - 1]]))
+
+
+def travelled(times, pos, settle_time: float) -> np.ndarray:
+    """(F,) horizontal distance of the centre of mass (all voxels weigh the same) from where it
+    was in the last frame before the muscles start at ``settle_time``; 0 while settling. The
+    last value is close to the paper's fitness distance, which the simulator takes from the
+    settle time itself (the frames need not fall on it)."""
+    t = np.asarray(times, float)
+    com = np.asarray(pos, float).mean(axis=1)
+    ref = com[max(int(np.searchsorted(t, settle_time, side="right")) - 1, 0)]
+    d = np.linalg.norm(com[:, :2] - ref[:2], axis=1)
+    return np.where(t < settle_time, 0.0, d)
+
+
 # --- animated GIFs of the 3D skin -------------------------------------------------------------
 
 _LIGHT = np.array([0.35, -0.55, 0.75]) / np.linalg.norm([0.35, -0.55, 0.75])
@@ -359,13 +391,14 @@ def _draw_skin(ax, vertices, mesh, centre, half, top, caption, elev, azim, floor
 
     ax.clear()
     ax.set_axis_off()
+    ax.computed_zorder = False  # the floor lies under everything: draw it first, the body over it
     cx, cy = centre
     if floor:
         fq, fc = _floor_quads(cx - half, cx + half, cy - half, cy + half)
-        ax.add_collection3d(Poly3DCollection(fq, facecolors=fc, edgecolors="none"))
+        ax.add_collection3d(Poly3DCollection(fq, facecolors=fc, edgecolors="none", zorder=0))
     if len(mesh.quads):
         ax.add_collection3d(Poly3DCollection(vertices[mesh.quads], facecolors=_shaded(vertices, mesh.quads, mesh.cell_type),
-                                             edgecolors=(0.1, 0.1, 0.1, 0.35), linewidths=0.3))
+                                             edgecolors=(0.1, 0.1, 0.1, 0.25), linewidths=0.25, zorder=1))
     ax.set_xlim(cx - half, cx + half)
     ax.set_ylim(cy - half, cy + half)
     ax.set_zlim(0, top)
@@ -407,8 +440,6 @@ def locomotion_gif(path, morphology, pos, times, *, settle_time: float = 0.0, ma
     colours, the view following the body over a checkerboard floor, with the time and the
     distance travelled since the settle time. ``pos``/``times`` as in ``SimResult.trajectory``;
     frames are thinned to ``max_frames`` as ``view.pick_frames`` does. Returns the path."""
-    from .view import pick_frames, travelled
-
     pos, times = np.asarray(pos), np.asarray(times, float)
     keep = pick_frames(times, max_frames, settle_time=settle_time, settle_frames=4)
     pos, times = pos[keep], times[keep]
@@ -419,6 +450,11 @@ def locomotion_gif(path, morphology, pos, times, *, settle_time: float = 0.0, ma
     extent = max(np.ptp(v[:, :, 0], axis=1).max(), np.ptp(v[:, :, 1], axis=1).max())
     half = max(5.0, 0.8 * float(extent))
     top = max(float(v[:, :, 2].max()) + 0.5, 4.0)
+    travel = float(np.ptp(com, axis=0).max())
+    if travel + extent <= 2.6 * half:  # the whole run fits in a view: keep the camera (and floor) still
+        half = max(half, (travel + extent) / 2 + 1.0)
+        com = np.broadcast_to((com.min(0) + com.max(0)) / 2, com.shape)
+    # else the view follows the body, the floor sliding past (a larger GIF: every frame changes)
     lead = f"{title}: " if title else ""
 
     def draw(ax, f):

@@ -4,8 +4,8 @@ Each view is a plotly figure of the body's skin (``render.surface_mesh``) in the
 colours, which a browser can rotate and zoom; an animated view adds play/pause buttons and a
 time slider. ``write_html`` saves one self-contained file (plotly.js embedded, no network
 needed). Opening that file with ``#autoplay`` at the end of its address plays the animation at
-once, and ``#frame=N`` shows frame N (both used by the browser test; a person just presses
-play).
+once (``#autoplay=N``: frames 0 to N, then it stops), and ``#frame=N`` shows frame N (used by
+the browser test; a person just presses play).
 
 This module draws; it neither simulates nor grows. ``softregen view`` (cli.py) runs the
 simulator or the NCA and hands the recorded frames here.
@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from .materials import colour_table
-from .render import surface_mesh
+from .render import pick_frames, surface_mesh, travelled  # noqa: F401 (part of this module's API)
 
 FRAME_MS = 60  # playback: milliseconds per frame
 FLOOR_COLOURS = ("rgb(150,150,150)", "rgb(200,200,200)")  # the floor's checkerboard, one voxel per square
@@ -84,7 +84,7 @@ def _scene(lo, hi) -> dict:
     return dict(xaxis=dict(range=[lo[0], hi[0]], **axis), yaxis=dict(range=[lo[1], hi[1]], **axis),
                 zaxis=dict(range=[lo[2], hi[2]], **axis), aspectmode="manual",
                 aspectratio=dict(x=ratio[0], y=ratio[1], z=ratio[2]),
-                camera=dict(eye=dict(x=0.9, y=-1.6, z=0.8)), domain=dict(x=[0, 1], y=[0.14, 1]))
+                camera=dict(eye=dict(x=0.75, y=-1.35, z=0.7)), domain=dict(x=[0, 1], y=[0.14, 1]))
 
 
 def _layout(title: str, scene: dict, **extra) -> dict:
@@ -119,34 +119,31 @@ def body_figure(morphology, *, title: str | None = None):
     return fig
 
 
-def pick_frames(times, max_frames: int, *, settle_time: float = 0.0, settle_frames: int = 10) -> np.ndarray:
-    """Indices of at most ``max_frames`` recorded frames, evenly spaced in time: up to
-    ``settle_frames`` of them while the body settles (nothing moves but gravity), the rest
-    once the muscles act, and always the first and last frame."""
-    t = np.asarray(times, float)
-    if len(t) <= max_frames:
-        return np.arange(len(t))
-    cut = int(np.searchsorted(t, settle_time))
-    n_settle = min(settle_frames, cut, max_frames // 4) if cut > 0 else 0
-    picks = []
-    if n_settle:
-        picks.append(np.searchsorted(t, np.linspace(t[0], t[cut - 1], n_settle)))
-    targets = np.linspace(t[min(cut, len(t) - 1)], t[-1], max_frames - n_settle)
-    picks.append(np.searchsorted(t, targets))
-    idx = np.unique(np.clip(np.concatenate(picks), 0, len(t) - 1))
-    return np.unique(np.concatenate([[0], idx, [len(t) - 1]]))
+def gallery_figure(bodies, titles=None, *, height: int = 380):
+    """Bodies side by side, each in its own scene to turn around and zoom on its own."""
+    from plotly.subplots import make_subplots
 
-
-def travelled(times, pos, settle_time: float) -> np.ndarray:
-    """(F,) horizontal distance of the centre of mass (all voxels weigh the same) from where it
-    was in the last frame before the muscles start at ``settle_time``; 0 while settling. The
-    last value is close to the paper's fitness distance, which the simulator takes from the
-    settle time itself (the frames need not fall on it)."""
-    t = np.asarray(times, float)
-    com = np.asarray(pos, float).mean(axis=1)
-    ref = com[max(int(np.searchsorted(t, settle_time, side="right")) - 1, 0)]
-    d = np.linalg.norm(com[:, :2] - ref[:2], axis=1)
-    return np.where(t < settle_time, 0.0, d)
+    bodies = [np.asarray(b) for b in bodies]
+    if not bodies:
+        raise ValueError("gallery_figure needs at least one body")
+    titles = list(titles) if titles is not None else [f"{int((b > 0).sum())} voxels" for b in bodies]
+    if len(titles) != len(bodies):
+        raise ValueError(f"{len(bodies)} bodies but {len(titles)} titles")
+    n = len(bodies)
+    fig = make_subplots(rows=1, cols=n, specs=[[{"type": "scene"}] * n], subplot_titles=titles,
+                        horizontal_spacing=0.01)
+    layout = {}
+    for k, body in enumerate(bodies):
+        shape_xyz = np.asarray(body.shape[::-1], float)
+        lo, hi = np.array([-1.0, -1.0, -0.05]), shape_xyz + [1.0, 1.0, 0.5]
+        fig.add_trace(_body_trace(surface_mesh(body)), row=1, col=k + 1)
+        fig.add_trace(_floor_trace(lo[0], hi[0], lo[1], hi[1]), row=1, col=k + 1)
+        scene = _scene(lo, hi)
+        scene.pop("domain")
+        layout["scene" if k == 0 else f"scene{k + 1}"] = scene
+    fig.update_layout(**layout, margin=dict(l=0, r=0, t=30, b=0), height=height, showlegend=False,
+                      paper_bgcolor="white")
+    return fig
 
 
 def locomotion_figure(morphology, pos, times, *, settle_time: float = 0.0, max_frames: int = 150,
@@ -169,7 +166,7 @@ def locomotion_figure(morphology, pos, times, *, settle_time: float = 0.0, max_f
     # floor that covers the whole run, so the checkerboard slides past as the body travels
     com = v.mean(axis=1)
     size = float(max(np.ptp(v[:, :, 0], axis=1).max(), np.ptp(v[:, :, 1], axis=1).max()))
-    half = max(6.0, 1.1 * size)
+    half = max(5.0, 0.9 * size)
     top = float(v[:, :, 2].max()) + 1.0
     lo_all, hi_all = com[:, :2].min(0) - half - 1, com[:, :2].max(0) + half + 1
     texts = [(f"{title} · " if title else "")
@@ -216,7 +213,17 @@ def regrowth_figure(states, labels, *, title: str = "", frame_ms: int = 150, tic
     return fig
 
 
-# Runs once the figure is drawn: '#autoplay' plays the animation, '#frame=N' jumps to frame N.
+def notebook_mode():
+    """Show figures in notebooks both as plotly's own output (JupyterLab, VS Code) and as HTML
+    with plotly.js embedded once per notebook (the exported pages, classic Jupyter): offline
+    either way."""
+    import plotly.io as pio
+
+    pio.renderers.default = "plotly_mimetype+notebook"
+
+
+# Runs once the figure is drawn: '#autoplay' plays the animation, '#autoplay=N' plays frames 0 to
+# N and stops, '#frame=N' jumps to frame N.
 _POST_SCRIPT = """
 (function () {
   document.body.style.margin = '0';
@@ -230,8 +237,10 @@ _POST_SCRIPT = """
     Plotly.animate(gd, [frames[f].name], {mode: 'immediate', frame: {duration: 0, redraw: true},
                                           transition: {duration: 0}});
   } else if (hash.indexOf('autoplay') >= 0 && frames.length) {
-    Plotly.animate(gd, null, {frame: {duration: FRAME_MS, redraw: true}, fromcurrent: true,
-                              transition: {duration: 0}});
+    var upto = hash.match(/autoplay=(\d+)/);  // '#autoplay=N': play frames 0 to N, then stop
+    var names = upto ? frames.slice(0, parseInt(upto[1], 10) + 1).map(function (f) { return f.name; }) : null;
+    Plotly.animate(gd, names, {frame: {duration: FRAME_MS, redraw: true}, fromcurrent: !upto,
+                               transition: {duration: 0}});
   }
 })();
 """
