@@ -320,8 +320,9 @@ def test_the_browser_shows_the_papers_colours_and_the_animation_moves(tmp_path):
         assert pixels_of(img, 1) < 20  # light blue is absent, as the body has no soft voxel
     changed = np.abs(first - last).max(axis=2) > 30
     assert changed.sum() > 2000  # the body moved and the caption changed
-    # played, not jumped to: autoplay for a short and a longer while
-    # (a budget far below a second can stall headless Chromium on a file this size)
-    early = screenshot(html, "autoplay", tmp_path / "early.png", ms=1200)
-    later = screenshot(html, "autoplay", tmp_path / "later.png", ms=4000)
-    assert (np.abs(early - later).max(axis=2) > 30).sum() > 2000
+    # played, not jumped to: with #autoplay=12 the page plays frames 0 to 12 itself and stops
+    # (an animation still running when the time budget ends can stall headless Chromium on a
+    # busy machine; a budget far below a second can too)
+    played = screenshot(html, "autoplay=12", tmp_path / "played.png", ms=3000)
+    moved = np.abs(first - played).max(axis=2) > 30
+    assert moved[60:400].sum() > 2000  # in the picture of the body, not only in the caption
