@@ -16,6 +16,8 @@ TABLE_NOTEBOOKS := $(sort $(wildcard notebooks/table*.py))
 nb_out = $(patsubst notebooks/%.py,build/notebooks/%.ipynb,$(1))
 
 .PHONY: all venv figures tables pages lab lab-setup browser test data bench clean
+# A notebook that fails leaves no .ipynb behind, so the next `make` reruns it (and writes no page of its traceback).
+.DELETE_ON_ERROR:
 .DEFAULT_GOAL := all
 
 all: figures tables pages
