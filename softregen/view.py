@@ -75,7 +75,7 @@ def _floor_trace(x0: float, x1: float, y0: float, y1: float):
                         lighting=dict(ambient=1.0, diffuse=0.0, specular=0.0))
 
 
-def _scene(lo, hi) -> dict:
+def _scene(lo, hi, eye=(0.9, -1.6, 0.8)) -> dict:
     """A scene whose axes span [lo, hi] at equal scale (cubes look like cubes)."""
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     span = hi - lo
@@ -84,7 +84,7 @@ def _scene(lo, hi) -> dict:
     return dict(xaxis=dict(range=[lo[0], hi[0]], **axis), yaxis=dict(range=[lo[1], hi[1]], **axis),
                 zaxis=dict(range=[lo[2], hi[2]], **axis), aspectmode="manual",
                 aspectratio=dict(x=ratio[0], y=ratio[1], z=ratio[2]),
-                camera=dict(eye=dict(x=0.75, y=-1.35, z=0.7)), domain=dict(x=[0, 1], y=[0.14, 1]))
+                camera=dict(eye=dict(x=eye[0], y=eye[1], z=eye[2])), domain=dict(x=[0, 1], y=[0.14, 1]))
 
 
 def _layout(title: str, scene: dict, **extra) -> dict:
@@ -138,7 +138,7 @@ def gallery_figure(bodies, titles=None, *, height: int = 380):
         lo, hi = np.array([-1.0, -1.0, -0.05]), shape_xyz + [1.0, 1.0, 0.5]
         fig.add_trace(_body_trace(surface_mesh(body)), row=1, col=k + 1)
         fig.add_trace(_floor_trace(lo[0], hi[0], lo[1], hi[1]), row=1, col=k + 1)
-        scene = _scene(lo, hi)
+        scene = _scene(lo, hi, eye=(1.05, -1.85, 0.95))  # narrow panels: a step further back
         scene.pop("domain")
         layout["scene" if k == 0 else f"scene{k + 1}"] = scene
     fig.update_layout(**layout, margin=dict(l=0, r=0, t=30, b=0), height=height, showlegend=False,
@@ -180,7 +180,8 @@ def locomotion_figure(morphology, pos, times, *, settle_time: float = 0.0, max_f
 
     frames = [go.Frame(name=names[f], data=[go.Mesh3d(**_mesh_data(mesh, f, topology=False))], traces=[0],
                        layout=dict(title=dict(text=texts[f]), scene=window(f))) for f in range(len(times))]
-    scene = _scene([com[0, 0] - half, com[0, 1] - half, -0.05], [com[0, 0] + half, com[0, 1] + half, top])
+    scene = _scene([com[0, 0] - half, com[0, 1] - half, -0.05], [com[0, 0] + half, com[0, 1] + half, top],
+                   eye=(0.75, -1.35, 0.7))
     fig = go.Figure(data=[_body_trace(mesh, 0), _floor_trace(lo_all[0], hi_all[0], lo_all[1], hi_all[1])],
                     frames=frames)
     fig.update_layout(**_layout(texts[0], scene),
