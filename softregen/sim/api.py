@@ -134,7 +134,7 @@ def simulate(morphologies, config: SimConfig | None = None, *, fixed=None, drive
 
     ``config.precision`` picks the engine: ``"f64"`` (the default) is the reference, the engine
     every cached result of the package was made with; ``"f32"`` keeps voxel and link state in
-    float32 and steps links in packets of 8, for about 1.2x the speed on an AVX2 CPU
+    float32 and steps links in packets of 8, for 1.2-1.35x the speed on an AVX2 CPU
     (``bench/sim_throughput.py``). Both take the same time steps; their distances agree to
     float32 rounding on a steady body and differ like any two runs on a chaotic one
     (``bench/sim_fidelity.py`` compares both with Voxelyze).
