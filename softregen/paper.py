@@ -222,12 +222,18 @@ def regen_targets(kind: str = "regen") -> tuple[Target, ...]:
     if kind not in RUN_KINDS:
         raise ValueError(f"kind must be one of {RUN_KINDS}, got {kind!r}")
     root = data_dir() / kind
-    evolved = [t for t in evolved_targets() if (root / t.name).is_dir()]
+    evolved = [t for t in evolved_targets() if _run_folders(root, t.name)]
     if not evolved:
         return tuple(Target(n, p) for n, p in zip(REFERENCE_TARGETS, PAPER_TARGETS))
     names = {t.name for t in evolved}
     extras = [Target(n, None) for n in REFERENCE_TARGETS if n not in names and (root / n).is_dir()]
     return tuple(evolved + extras)
+
+
+def _run_folders(root: Path, name: str) -> list[Path]:
+    """A target's run folders under ``root``: ``<name>``, or one per network type,
+    ``<name>_ff`` and ``<name>_lstm`` (evolutionary regeneration ran both, as the paper did)."""
+    return [d for d in (root / name, root / f"{name}_ff", root / f"{name}_lstm") if d.is_dir()]
 
 
 # --- one loader per kind of cached run ------------------------------------------------------
@@ -563,4 +569,12 @@ def load_evolved_regen(scale_name: str | None = None, *, locomotion: bool = True
                 raise RuntimeError("the toy regen-evolve run failed")
         return {"toy": EvolvedRegenRun("toy", folder, PAPER_TARGETS[0], "the SCALE=tiny notebook remakes it")}
     root = data_dir() / "regen_evolved"
-    return {t.name: EvolvedRegenRun(t.name, root / t.name, t.paper) for t in regen_targets("regen_evolved")}
+    out = {}
+    for t in regen_targets("regen_evolved"):
+        # Of a target's runs with different network types, the one that regrew more cells: the
+        # paper reports "the highest performing network type" (section 4.1.2).
+        runs = [EvolvedRegenRun(d.name, d, t.paper) for d in _run_folders(root, t.name) or [root / t.name]]
+        done = [r for r in runs if (r.path / "result.npz").exists()]
+        best = max(done, key=lambda r: r.matches) if len(done) > 1 else (done or runs)[0]
+        out[best.name] = best
+    return out

@@ -239,3 +239,19 @@ def test_simulated_trajectories_travel_the_distances_of_the_metrics():
     assert trs[0].pos.shape[1:] == (int((body > 0).sum()), 3) and len(trs[0].t) == len(trs[0].pos)
     assert np.array_equal(trs[0].material, body[body > 0])
     assert trs[0].frames(3)[0] == np.searchsorted(trs[0].t, 0.01) and trs[0].frames(3)[-1] == len(trs[0].t) - 1
+
+
+def test_of_a_targets_runs_with_two_networks_the_better_one_is_shown(monkeypatch, tmp_path):
+    monkeypatch.setenv("SOFTREGEN_DATA", str(tmp_path))
+    _write_targets(tmp_path, {"biped": {"name": "biped"}})
+    big = np.zeros((7, 7, 7), np.uint8)
+    big[1:6, 1:6, 1:6] = train.tiny_body()
+    task = regen_evolve.start_from_body(big, "left")
+    matches = {}
+    for net in ("ff", "lstm"):
+        out = regen_evolve.run(regen_evolve.RegenEvolutionConfig.tiny(net), task, 0,
+                               tmp_path / "regen_evolved" / f"biped_{net}", progress=False)
+        matches[net] = paper.EvolvedRegenRun(net, out).matches
+    got = paper.load_evolved_regen("cached")
+    best = max(matches, key=lambda n: (matches[n], n == "ff"))
+    assert list(got) == [f"biped_{best}"] and got[f"biped_{best}"].paper == "Biped"
