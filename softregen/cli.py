@@ -546,6 +546,7 @@ def _cmd_simulate(args):
         bar.set_description(f"{name}: {len(idx)} robots in one batch")
         res = simulate([bodies[i] for i in idx], config)
         bar.update(len(idx))
+        bar.refresh()  # a batch can finish within tqdm's redraw interval: show its count anyway
         for k, i in enumerate(idx):
             rows[i] = {"file": args.robots[i], "preset": name, "distance": float(res.distance[k]),
                        "fitness": float(res.fitness[k]), "diverged": bool(res.diverged[k]),
