@@ -121,29 +121,33 @@ $(addsuffix /best_trajectory.npz,$(EVO_ROBUST)): $(EVO)/robust_%/best_trajectory
 	  --generations 300 --seed $(call evo_field,$*,s) --fitness-rescore 0.2 --out $(@D)
 	$(SOFTREGEN) grow $(@D) --out $(@D)/best.vxa --trajectory $@
 
-# 2. The targets: the 10 best distinct bodies of each run, simulated at five time-step
-#    fractions; the best biped, tripod and multiped (feet = patches of the lowest layer) of
-#    robust distance >= 20 (softregen.targets). Writes <class>.vxa and <class>.json.
+# 2. The targets: the 10 best distinct bodies of each run and the 20 fittest others of its last
+#    generation, simulated at five time-step fractions; the best biped, tripod and multiped
+#    (feet = patches of the lowest layer) of robust distance >= 20 (softregen.targets). Writes
+#    <class>.vxa and <class>.json; multiped.json last, and only when the pick succeeds (the
+#    candidates' CSV is written either way).
 PAPER_TARGETS := biped tripod multiped
 TARGETS_DIR := data/morphologies
-$(TARGETS_DIR)/targets_candidates.csv: $(addsuffix /best_trajectory.npz,$(EVO_ROBUST))
-	$(SOFTREGEN) pick-targets $(EVO_ROBUST) --per-run 10 --out $(TARGETS_DIR) --candidates $@
+TARGETS_DONE := $(TARGETS_DIR)/multiped.json
+$(TARGETS_DONE): $(addsuffix /best_trajectory.npz,$(EVO_ROBUST))
+	$(SOFTREGEN) pick-targets $(EVO_ROBUST) --per-run 10 --final 20 --out $(TARGETS_DIR) \
+	  --candidates $(TARGETS_DIR)/targets_candidates.csv
 
 # 3. Table 1, Fig. 5: regen-evolve at the paper's scale (population 1000, 1000 generations, left
 #    cut) on each target, with both network types the paper compared.
 REGEN_EVO_PAPER := $(foreach t,$(PAPER_TARGETS),$(foreach n,ff lstm,$(REGEN_EVO)/$(t)_$(n)))
-$(addsuffix /locomotion.json,$(REGEN_EVO_PAPER)): $(REGEN_EVO)/%/locomotion.json: $(TARGETS_DIR)/targets_candidates.csv
+$(addsuffix /locomotion.json,$(REGEN_EVO_PAPER)): $(REGEN_EVO)/%/locomotion.json: $(TARGETS_DONE)
 	$(SOFTREGEN) regen-evolve $(TARGETS_DIR)/$(firstword $(subst _, ,$*)).vxa --network $(lastword $(subst _, ,$*)) \
 	  --population 1000 --generations 1000 --damage left --seed 0 --quiet --locomotion --out $(@D)
 
 # 4. Tables 2-3, Figs. 6-8: train-regen with its defaults on each target, then
 #    regrow --damage all --locomotion ($(REGEN)/%/eval.json above).
-$(addprefix $(REGEN)/,$(addsuffix /model.pt,$(PAPER_TARGETS))): $(REGEN)/%/model.pt: $(TARGETS_DIR)/targets_candidates.csv
+$(addprefix $(REGEN)/,$(addsuffix /model.pt,$(PAPER_TARGETS))): $(REGEN)/%/model.pt: $(TARGETS_DONE)
 	$(REGEN_TRAIN) $(TARGETS_DIR)/$*.vxa --seed 0 --out $(@D)
 
 .PHONY: paper-evolution paper-targets paper-regen-evolve paper-regen paper-pipeline
 paper-evolution: $(addsuffix /best_trajectory.npz,$(EVO_ROBUST))
-paper-targets: $(TARGETS_DIR)/targets_candidates.csv
+paper-targets: $(TARGETS_DONE)
 paper-regen-evolve: $(addsuffix /locomotion.json,$(REGEN_EVO_PAPER))
 paper-regen: $(addprefix $(REGEN)/,$(addsuffix /eval.json,$(PAPER_TARGETS)))
 paper-pipeline: paper-regen-evolve paper-regen

@@ -726,6 +726,8 @@ def _add_pick_targets(sub):
     p.add_argument("runs", nargs="+", metavar="RUN", help="3D evolution run folders (softregen evolve)")
     p.add_argument("--out", required=True, metavar="DIR", help="folder for <class>.vxa and <class>.json")
     p.add_argument("--per-run", type=int, default=10, help="distinct best bodies taken from each run (default 10)")
+    p.add_argument("--final", type=int, default=0, metavar="K",
+                   help="also the K fittest distinct bodies of each run's last generation (default 0)")
     p.add_argument("--min-distance", type=float, default=None,
                    help="robust distance a target needs, voxel lengths (default softregen.targets.MIN_DISTANCE)")
     p.add_argument("--candidates", metavar="CSV", default=None, help="also write every candidate's distances here")
@@ -737,16 +739,17 @@ def _cmd_pick_targets(args):
 
     if args.per_run < 1:
         raise UserError(f"--per-run must be >= 1, got {args.per_run}")
+    if args.final < 0:
+        raise UserError(f"--final must be >= 0, got {args.final}")
     for r in args.runs:
         if not (Path(r) / "config.json").exists():
             raise UserError(f"{r} is not an evolution run folder (no config.json)")
     min_d = targets.MIN_DISTANCE if args.min_distance is None else args.min_distance
     try:
-        cands = targets.candidates_from_runs(args.runs, args.per_run)
-        picks = targets.pick(cands, min_d)
+        cands = targets.candidates_from_runs(args.runs, args.per_run, final=args.final)
     except ValueError as e:
         raise UserError(str(e)) from None
-    if args.candidates:
+    if args.candidates:  # written before the pick, so that a failed pick can be looked into
         import pandas as pd
 
         rows = [{"run": c.run, "generation": c.generation, "evolved_fitness": c.fitness, "voxels":
@@ -754,6 +757,10 @@ def _cmd_pick_targets(args):
                  **{f"d{f}": d for f, d in zip(targets.ROBUST_DT_FRAC, c.distances)}} for c in cands]
         Path(args.candidates).parent.mkdir(parents=True, exist_ok=True)
         pd.DataFrame(rows).to_csv(args.candidates, index=False)
+    try:
+        picks = targets.pick(cands, min_d)
+    except ValueError as e:
+        raise UserError(str(e) + (f" (every candidate's distances: {args.candidates})" if args.candidates else "")) from None
     targets.write_targets(picks, args.out, min_distance=min_d,
                           extra={"candidates": len(cands), "runs": [Path(r).name for r in args.runs]})
     for cls, c in picks:

@@ -143,28 +143,48 @@ def robust_distances(bodies, fractions=ROBUST_DT_FRAC, **sim_overrides) -> np.nd
     return out
 
 
-def run_candidates(run_path, per_run: int = 10) -> list[tuple[np.ndarray, str, int, float]]:
+def run_candidates(run_path, per_run: int = 10, final: int = 0) -> list[tuple[np.ndarray, str, int, float]]:
     """The ``per_run`` distinct best bodies of an evolution run with the highest fitness.
 
     Returns ``(morphology, run, generation, fitness)`` tuples: each body at the first
-    generation whose best it was.
+    generation whose best it was. ``final`` > 0 adds the ``final`` fittest distinct bodies of
+    the run's last generation (``final_population.npz``) not among those: re-scoring a final
+    population finds robust walkers that a chaotic best hid.
     """
     from .evolve import load_run
 
     run = load_run(run_path)
     if not run.best:
         raise ValueError(f"{run_path}: the run has no finished generation (no best.npz)")
+    if final < 0:
+        raise ValueError(f"final must be >= 0, got {final}")
     first: dict[bytes, int] = {}
     for g, m in enumerate(run.best["morphology"]):
         if m.any():
             first.setdefault(m.tobytes(), g)
     gens = sorted(first.values(), key=lambda g: (-float(run.best["fitness"][g]), g))[:per_run]
-    return [(run.best["morphology"][g], run.path.name, g, float(run.best["fitness"][g])) for g in gens]
+    found = [(run.best["morphology"][g], run.path.name, g, float(run.best["fitness"][g])) for g in gens]
+    if final:
+        path = run.path / "final_population.npz"
+        if not path.exists():
+            raise ValueError(f"{run_path}: the run has no final_population.npz (not finished?)")
+        with np.load(path) as z:
+            bodies, fitness, gen = z["morphology"], z["fitness"], int(z["generation"])
+        seen, added = {m.tobytes() for m, *_ in found}, 0
+        for i in sorted(range(len(bodies)), key=lambda i: (-float(fitness[i]), i)):
+            key = bodies[i].tobytes()
+            if added < final and bodies[i].any() and key not in seen:
+                seen.add(key)
+                added += 1
+                found.append((bodies[i], run.path.name, gen, float(fitness[i])))
+    return found
 
 
-def candidates_from_runs(run_paths, per_run: int = 10, fractions=ROBUST_DT_FRAC, **sim_overrides) -> list[Candidate]:
-    """Every run's ``per_run`` best distinct bodies, with their distances at ``fractions``."""
-    found = [c for p in run_paths for c in run_candidates(p, per_run)]
+def candidates_from_runs(run_paths, per_run: int = 10, fractions=ROBUST_DT_FRAC, final: int = 0,
+                         **sim_overrides) -> list[Candidate]:
+    """Every run's ``per_run`` best distinct bodies (and ``final`` of its last generation), with
+    their distances at ``fractions``."""
+    found = [c for p in run_paths for c in run_candidates(p, per_run, final)]
     if not found:
         return []
     dist = robust_distances([c[0] for c in found], fractions, **sim_overrides)

@@ -103,6 +103,8 @@ def test_pick_targets_errors_are_one_line(tmp_path, capsys):
     assert "not an evolution run folder" in capsys.readouterr().err
     assert cli.main(["pick-targets", str(tmp_path), "--per-run", "0", "--out", str(tmp_path / "t")]) == 2
     assert "--per-run" in capsys.readouterr().err
+    assert cli.main(["pick-targets", str(tmp_path), "--final", "-2", "--out", str(tmp_path / "t")]) == 2
+    assert "--final must be >= 0" in capsys.readouterr().err
 
 
 @pytest.mark.slow
@@ -119,6 +121,18 @@ def test_candidates_are_a_runs_distinct_best_bodies_with_their_distances(tmp_pat
         assert name == "run" and np.array_equal(run.best["morphology"][g], m) and f == run.best["fitness"][g]
         assert not any(np.array_equal(run.best["morphology"][h], m) for h in range(g))  # first generation
     assert [f for *_, f in found] == sorted((f for *_, f in found), reverse=True)
+    with_final = targets.run_candidates(out, per_run=3, final=4)  # the last generation's fittest, once each
+    assert [c[0].tobytes() for c in with_final[:len(found)]] == [m.tobytes() for m, *_ in found]
+    extra = with_final[len(found):]
+    with np.load(out / "final_population.npz") as z:
+        pop, fit = z["morphology"], z["fitness"]
+    new_bodies = {m.tobytes() for m in pop if m.any()} - {m.tobytes() for m, *_ in found}
+    assert len(extra) == min(4, len(new_bodies)) and all(g == cfg.generations - 1 for _, _, g, _ in extra)
+    assert len({m.tobytes() for m, *_ in with_final}) == len(with_final)
+    assert [f for *_, f in extra] == sorted((f for *_, f in extra), reverse=True)
+    assert all(f == max(fit[i] for i in range(len(pop)) if np.array_equal(pop[i], m)) for m, _, _, f in extra)
+    with pytest.raises(ValueError, match="final must be >= 0"):
+        targets.run_candidates(out, final=-1)
     cands = targets.candidates_from_runs([out], per_run=3, fractions=(0.9, 0.8), sim_time=0.02, settle_time=0.01)
     assert [len(c.distances) for c in cands] == [2] * len(found)
     assert all(np.isfinite(c.distances).all() for c in cands)
