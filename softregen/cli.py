@@ -514,7 +514,8 @@ def _add_simulate(sub):
                    help="paper settings; auto: paper-2d for (1, Y, X) sheets, paper-3d otherwise")
     p.add_argument("--sim-time", type=float, default=None, help="override the simulated time (s)")
     p.add_argument("--settle-early", action="store_true", help="end settling once a body is at rest")
-    p.add_argument("--gif", type=Path, default=None, metavar="DIR", help="write DIR/<robot>.gif of each run")
+    p.add_argument("--gif", type=Path, default=None, metavar="DIR",
+                   help="write DIR/<robot>.gif of each run: the body's skin walking, as softregen view draws it")
     p.add_argument("--json", action="store_true", help="one JSON object per robot")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_simulate)
@@ -555,10 +556,10 @@ def _cmd_simulate(args):
                 from . import render
 
                 args.gif.mkdir(parents=True, exist_ok=True)
-                tr, m = res.trajectory[k], bodies[i]
-                path = args.robots[i]
+                tr, path = res.trajectory[k], args.robots[i]
                 stem = path.split("#")[-1] if "#" in path else Path(path).stem
-                rows[i]["gif"] = str(render.write_gif(args.gif / f"{stem}.gif", tr["pos"], m[m > 0], times=tr["t"]))
+                rows[i]["gif"] = str(render.locomotion_gif(args.gif / f"{stem}.gif", bodies[i], tr["pos"], tr["t"],
+                                                           settle_time=config.settle_time, title=stem))
     bar.close()
     for row in rows:
         print(json.dumps(row) if args.json else

@@ -154,41 +154,6 @@ def locomotion_strip(fig, pos, material, *, times=None, n: int = 6, view: str | 
     return axes
 
 
-def write_gif(path, pos, material, *, times=None, view: str | None = None, fps: int = 20,
-              size: float = 24.0, dpi: int = 80, max_frames: int = 200):
-    """Write a simulated run (``SimResult.trajectory`` of one robot) as an animated GIF.
-
-    Frames are thinned to at most ``max_frames``. Returns the path.
-    """
-    import imageio.v2 as imageio
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    pos = np.asarray(pos)
-    view = view or _default_view(pos)
-    j = 1 if view == "top" else 2
-    cols = colour_table()[np.asarray(material, dtype=int)]
-    limits = _frame_limits(pos, j)
-    picks = np.unique(np.linspace(0, len(pos) - 1, min(len(pos), max_frames)).round().astype(int))
-    span = limits[1] - limits[0]
-    fig, ax = plt.subplots(figsize=(max(2.0, 0.25 * span[0]), max(1.5, 0.25 * span[1])), dpi=dpi)
-    images = []
-    try:
-        for f in picks:
-            ax.clear()
-            _draw_frame(ax, pos[f], cols, j, limits, size, floor=view == "side")
-            if times is not None:
-                ax.set_title(f"t = {float(times[f]):.3f} s", fontsize=8)
-            fig.canvas.draw()
-            images.append(np.asarray(fig.canvas.buffer_rgba())[:, :, :3].copy())
-    finally:
-        plt.close(fig)
-    imageio.mimsave(path, images, duration=1.0 / fps, loop=0)
-    return path
-
-
 # --- the deformed surface of a voxel body, for 3D views and GIFs -----------------------------
 
 class SurfaceMesh:

@@ -42,7 +42,11 @@ def test_simulate_matches_the_library_and_writes_gifs(robot_files, tmp_path, cap
     row = json.loads(capsys.readouterr().out)
     res = simulate([morphology.load(a)], SimConfig.paper_3d(sim_time=0.03))
     assert row["distance"] == pytest.approx(res.distance[0], rel=1e-12)
-    assert (tmp_path / "gifs" / "l.gif").stat().st_size > 0
+    import imageio.v2 as imageio
+
+    frames = imageio.mimread(tmp_path / "gifs" / "l.gif")  # the skin renderer's animation
+    assert len(frames) > 2 and row["gif"].endswith("l.gif")
+    assert any(not np.array_equal(frames[0], f) for f in frames[1:])
 
 
 def test_simulate_reports_bad_robots_without_a_traceback(tmp_path, capsys):
@@ -53,14 +57,10 @@ def test_simulate_reports_bad_robots_without_a_traceback(tmp_path, capsys):
     assert cli.main(["simulate", str(tmp_path / "missing.vxa")]) == 2
 
 
-def test_locomotion_strip_and_gif_from_a_trajectory(tmp_path, l_shape):
+def test_locomotion_strip_from_a_trajectory(tmp_path, l_shape):
     res = simulate([l_shape], SimConfig.paper_3d(sim_time=0.03, settle_time=0.01, record_every=100))
     tr = res.trajectory[0]
     fig = plt.figure(figsize=(8, 2))
     axes = render.locomotion_strip(fig, tr["pos"], l_shape[l_shape > 0], times=tr["t"], n=4)
     assert len(axes) == 4
     plt.close(fig)
-    out = render.write_gif(tmp_path / "run.gif", tr["pos"], l_shape[l_shape > 0], times=tr["t"])
-    import imageio.v2 as imageio
-
-    assert len(imageio.mimread(out)) == len(tr["t"])
