@@ -751,13 +751,8 @@ def _cmd_pick_targets(args):
     except ValueError as e:
         raise UserError(str(e)) from None
     if args.candidates:  # written before the pick, so that a failed pick can be looked into
-        import pandas as pd
-
-        rows = [{"run": c.run, "generation": c.generation, "evolved_fitness": c.fitness, "voxels":
-                 morphology.num_voxels(c.morphology), "feet": c.feet, "robust_distance": c.robust_distance,
-                 **{f"d{f}": d for f, d in zip(targets.ROBUST_DT_FRAC, c.distances)}} for c in cands]
         Path(args.candidates).parent.mkdir(parents=True, exist_ok=True)
-        pd.DataFrame(rows).to_csv(args.candidates, index=False)
+        targets.candidates_table(cands, min_d).to_csv(args.candidates, index=False)
     try:
         picks = targets.pick(cands, min_d)
     except ValueError as e:

@@ -113,9 +113,10 @@ def pick(candidates, min_distance: float = MIN_DISTANCE) -> list[tuple[str, Cand
             if best is not None:
                 picks[cls] = best
     if len(picks) < len(CLASSES):
-        found = sorted({c.feet for c in ok})
+        if not ok:
+            raise ValueError(f"none of {len(cands)} candidates is one piece travelling >= {min_distance} voxel lengths")
         raise ValueError(f"{len(ok)} of {len(cands)} candidates travel >= {min_distance} voxel lengths, with "
-                         f"{found or 'no'} feet: three different numbers of feet are needed")
+                         f"{sorted({c.feet for c in ok})} feet: three different numbers of feet are needed")
     return [(cls, picks[cls]) for cls in CLASSES]
 
 
@@ -189,6 +190,24 @@ def candidates_from_runs(run_paths, per_run: int = 10, fractions=ROBUST_DT_FRAC,
         return []
     dist = robust_distances([c[0] for c in found], fractions, **sim_overrides)
     return [Candidate(m, tuple(float(x) for x in d), run, g, f) for (m, run, g, f), d in zip(found, dist)]
+
+
+def candidates_table(candidates, min_distance: float = MIN_DISTANCE, fractions=ROBUST_DT_FRAC):
+    """One row per candidate (a pandas DataFrame): run, generation, evolved fitness, voxels,
+    feet, class, robust distance with its range, whether it walks well by the rule, and the
+    distance at each fraction (``d<fraction>``)."""
+    import pandas as pd
+
+    rows = []
+    for c in candidates:
+        one_piece = morphology.components(c.morphology)[1] == 1
+        rows.append({"run": c.run, "generation": c.generation, "evolved_fitness": c.fitness,
+                     "voxels": morphology.num_voxels(c.morphology), "feet": c.feet, "class": shape_class(c.feet),
+                     "robust_distance": c.robust_distance, "distance_min": float(np.min(c.distances)),
+                     "distance_max": float(np.max(c.distances)), "one_piece": one_piece,
+                     "walks_well": bool(one_piece and c.robust_distance >= min_distance),
+                     **{f"d{f}": d for f, d in zip(fractions, c.distances)}})
+    return pd.DataFrame(rows)
 
 
 def write_targets(picks, out_dir, *, fractions=ROBUST_DT_FRAC, min_distance: float = MIN_DISTANCE,

@@ -76,6 +76,19 @@ def test_pick_drops_slow_bodies_and_duplicates_and_fills_a_missing_class():
     assert len({p.feet for _, p in picks}) == 3
     with pytest.raises(ValueError, match="three different numbers of feet"):
         targets.pick([_cand(BIPED, 30, 30, 30), _cand(MULTIPED, 28, 27, 29), slow_tripod])
+    with pytest.raises(ValueError, match="none of 2 candidates is one piece travelling >= 20"):
+        targets.pick([slow_tripod, _cand(two_pieces, 40, 40, 40)])
+
+
+def test_candidates_table_says_which_walk_well():
+    two_pieces = TRIPOD.copy()
+    two_pieces[6, 6, 6] = SOFT
+    c = [_cand(BIPED, 30, 31, 29), _cand(TRIPOD, 12, 12, 12), _cand(two_pieces, 40, 40, 40)]
+    t = targets.candidates_table(c)
+    assert list(t["walks_well"]) == [True, False, False] and list(t["one_piece"]) == [True, True, False]
+    assert list(t["feet"]) == [2, 3, 3] and list(t["class"]) == ["biped", "tripod", "tripod"]
+    assert t.loc[0, "robust_distance"] == 30 and (t.loc[0, "distance_min"], t.loc[0, "distance_max"]) == (29, 31)
+    assert list(targets.candidates_table(c, min_distance=10)["walks_well"]) == [True, True, False]
 
 
 def test_ties_go_to_the_steadier_body():

@@ -32,6 +32,7 @@ PAPER_ORDER = (
     "fig_cell_types",              # section 2.1: the cell types and a morphology
     "fig_evolution_2d",            # Fig. 3
     "fig_evolution_3d",            # Fig. 4
+    "fig_targets",                 # section 4: the three regeneration targets, picked by rule
     "table_evolved_regeneration",  # Table 1
     "fig_evolved_regeneration",    # Fig. 5
     "fig_training_curves",         # Fig. 6
