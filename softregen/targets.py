@@ -30,7 +30,7 @@ the first generation that had them.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -72,6 +72,8 @@ class Candidate:
     run: str = ""  # the evolution run folder it comes from
     generation: int = -1  # the first generation whose best it was
     fitness: float = float("nan")  # the fitness evolution selected it on
+    genome: np.ndarray | None = field(default=None, compare=False, repr=False)  # the growth NCA that grew it
+    growth: object = field(default=None, compare=False, repr=False)  # its growth.GrowthConfig
 
     @property
     def robust_distance(self) -> float:
@@ -144,13 +146,14 @@ def robust_distances(bodies, fractions=ROBUST_DT_FRAC, **sim_overrides) -> np.nd
     return out
 
 
-def run_candidates(run_path, per_run: int = 10, final: int = 0) -> list[tuple[np.ndarray, str, int, float]]:
-    """The ``per_run`` distinct best bodies of an evolution run with the highest fitness.
+def run_candidates(run_path, per_run: int = 10, final: int = 0) -> list[Candidate]:
+    """The ``per_run`` distinct best bodies of an evolution run with the highest fitness, each
+    at the first generation whose best it was, with the genome that grew it (distances not yet
+    simulated: ``candidates_from_runs`` adds them).
 
-    Returns ``(morphology, run, generation, fitness)`` tuples: each body at the first
-    generation whose best it was. ``final`` > 0 adds the ``final`` fittest distinct bodies of
-    the run's last generation (``final_population.npz``) not among those: re-scoring a final
-    population finds robust walkers that a chaotic best hid.
+    ``final`` > 0 adds the ``final`` fittest distinct bodies of the run's last generation
+    (``final_population.npz``) not among those: re-scoring a final population finds robust
+    walkers that a chaotic best hid.
     """
     from .evolve import load_run
 
@@ -159,25 +162,27 @@ def run_candidates(run_path, per_run: int = 10, final: int = 0) -> list[tuple[np
         raise ValueError(f"{run_path}: the run has no finished generation (no best.npz)")
     if final < 0:
         raise ValueError(f"final must be >= 0, got {final}")
+    gcfg, name = run.config.growth_config(), run.path.name
     first: dict[bytes, int] = {}
     for g, m in enumerate(run.best["morphology"]):
         if m.any():
             first.setdefault(m.tobytes(), g)
     gens = sorted(first.values(), key=lambda g: (-float(run.best["fitness"][g]), g))[:per_run]
-    found = [(run.best["morphology"][g], run.path.name, g, float(run.best["fitness"][g])) for g in gens]
+    found = [Candidate(run.best_of(g)[1], (), name, g, float(run.best["fitness"][g]), run.best_of(g)[0], gcfg)
+             for g in gens]
     if final:
         path = run.path / "final_population.npz"
         if not path.exists():
             raise ValueError(f"{run_path}: the run has no final_population.npz (not finished?)")
         with np.load(path) as z:
-            bodies, fitness, gen = z["morphology"], z["fitness"], int(z["generation"])
-        seen, added = {m.tobytes() for m, *_ in found}, 0
+            bodies, fitness, genomes, gen = z["morphology"], z["fitness"], z["population"], int(z["generation"])
+        seen, added = {c.morphology.tobytes() for c in found}, 0
         for i in sorted(range(len(bodies)), key=lambda i: (-float(fitness[i]), i)):
             key = bodies[i].tobytes()
             if added < final and bodies[i].any() and key not in seen:
                 seen.add(key)
                 added += 1
-                found.append((bodies[i], run.path.name, gen, float(fitness[i])))
+                found.append(Candidate(bodies[i], (), name, gen, float(fitness[i]), genomes[i], gcfg))
     return found
 
 
@@ -188,8 +193,8 @@ def candidates_from_runs(run_paths, per_run: int = 10, fractions=ROBUST_DT_FRAC,
     found = [c for p in run_paths for c in run_candidates(p, per_run, final)]
     if not found:
         return []
-    dist = robust_distances([c[0] for c in found], fractions, **sim_overrides)
-    return [Candidate(m, tuple(float(x) for x in d), run, g, f) for (m, run, g, f), d in zip(found, dist)]
+    dist = robust_distances([c.morphology for c in found], fractions, **sim_overrides)
+    return [replace(c, distances=tuple(float(x) for x in d)) for c, d in zip(found, dist)]
 
 
 def candidates_table(candidates, min_distance: float = MIN_DISTANCE, fractions=ROBUST_DT_FRAC):
@@ -220,7 +225,13 @@ def write_targets(picks, out_dir, *, fractions=ROBUST_DT_FRAC, min_distance: flo
     paths = []
     for cls, c in picks:
         vxa = morphology.write_vxa(c.morphology, out_dir / f"{cls}.vxa")
+        if c.genome is not None:  # the growth NCA that grew the target (softregen grow FILE)
+            from .evolve import save_genome
+
+            paths.append(save_genome(out_dir / f"{cls}_genome.npz", c.genome, c.growth, run=c.run,
+                                     generation=c.generation, fitness=c.fitness))
         info = {"name": cls, **c.record(fractions),
+                **({"genome": f"{cls}_genome.npz"} if c.genome is not None else {}),
                 "rule": RULE.format(fractions=list(fractions), min_distance=min_distance),
                 "code_version": provenance.code_version(), **(extra or {})}
         provenance.atomic_write_text(out_dir / f"{cls}.json", json.dumps(provenance.to_jsonable(info), indent=1) + "\n")

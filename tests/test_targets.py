@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -123,27 +124,41 @@ def test_pick_targets_errors_are_one_line(tmp_path, capsys):
 @pytest.mark.slow
 def test_candidates_are_a_runs_distinct_best_bodies_with_their_distances(tmp_path):
     pytest.importorskip("taichi")
-    from softregen import evolve
+    from softregen import evolve, growth
 
     cfg = evolve.EvolutionConfig.paper(3, "ff", population=8, generations=4, fitness="stand-in", empty_fitness=-20.0)
     out = evolve.run(cfg, 1, tmp_path / "run", progress=False)
     found = targets.run_candidates(out, per_run=3)
     run = evolve.load_run(out)
-    assert 1 <= len(found) <= 3 and len({m.tobytes() for m, *_ in found}) == len(found)
-    for m, name, g, f in found:
-        assert name == "run" and np.array_equal(run.best["morphology"][g], m) and f == run.best["fitness"][g]
-        assert not any(np.array_equal(run.best["morphology"][h], m) for h in range(g))  # first generation
-    assert [f for *_, f in found] == sorted((f for *_, f in found), reverse=True)
+    gcfg = cfg.growth_config()
+    assert 1 <= len(found) <= 3 and len({c.morphology.tobytes() for c in found}) == len(found)
+    for c in found:
+        g = c.generation
+        assert c.run == "run" and np.array_equal(run.best["morphology"][g], c.morphology)
+        assert c.fitness == run.best["fitness"][g] and c.distances == ()
+        assert not any(np.array_equal(run.best["morphology"][h], c.morphology) for h in range(g))  # first generation
+    assert [c.fitness for c in found] == sorted((c.fitness for c in found), reverse=True)
     with_final = targets.run_candidates(out, per_run=3, final=4)  # the last generation's fittest, once each
-    assert [c[0].tobytes() for c in with_final[:len(found)]] == [m.tobytes() for m, *_ in found]
+    assert [c.morphology.tobytes() for c in with_final[:len(found)]] == [c.morphology.tobytes() for c in found]
     extra = with_final[len(found):]
     with np.load(out / "final_population.npz") as z:
         pop, fit = z["morphology"], z["fitness"]
-    new_bodies = {m.tobytes() for m in pop if m.any()} - {m.tobytes() for m, *_ in found}
-    assert len(extra) == min(4, len(new_bodies)) and all(g == cfg.generations - 1 for _, _, g, _ in extra)
-    assert len({m.tobytes() for m, *_ in with_final}) == len(with_final)
-    assert [f for *_, f in extra] == sorted((f for *_, f in extra), reverse=True)
-    assert all(f == max(fit[i] for i in range(len(pop)) if np.array_equal(pop[i], m)) for m, _, _, f in extra)
+    new_bodies = {m.tobytes() for m in pop if m.any()} - {c.morphology.tobytes() for c in found}
+    assert len(extra) == min(4, len(new_bodies)) and all(c.generation == cfg.generations - 1 for c in extra)
+    assert len({c.morphology.tobytes() for c in with_final}) == len(with_final)
+    assert [c.fitness for c in extra] == sorted((c.fitness for c in extra), reverse=True)
+    assert all(c.fitness == max(fit[i] for i in range(len(pop)) if np.array_equal(pop[i], c.morphology))
+               for c in extra)
+    for c in with_final:  # each candidate's genome grows its body again
+        assert c.growth == gcfg
+        assert np.array_equal(growth.grow_one(c.genome, gcfg, history=False).morphology[0], c.morphology)
+    scored = dataclasses.replace(with_final[-1], distances=(20.0, 21.0, 22.0))
+    paths = targets.write_targets([("biped", scored)], tmp_path / "t", fractions=(0.9, 0.8, 0.7))
+    genome, g2, info = evolve.load_genome(tmp_path / "t" / "biped_genome.npz")
+    assert g2 == gcfg and np.array_equal(genome, with_final[-1].genome.astype(np.float32))
+    assert info["run"] == "run" and info["generation"] == with_final[-1].generation
+    assert json.loads((tmp_path / "t" / "biped.json").read_text())["genome"] == "biped_genome.npz"
+    assert tmp_path / "t" / "biped_genome.npz" in paths
     with pytest.raises(ValueError, match="final must be >= 0"):
         targets.run_candidates(out, final=-1)
     cands = targets.candidates_from_runs([out], per_run=3, fractions=(0.9, 0.8), sim_time=0.02, settle_time=0.01)
