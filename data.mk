@@ -124,8 +124,8 @@ $(addsuffix /best_trajectory.npz,$(EVO_ROBUST)): $(EVO)/robust_%/best_trajectory
 # 2. The targets: the 10 best distinct bodies of each run and the 20 fittest others of its last
 #    generation, simulated at five time-step fractions; the best biped, tripod and multiped
 #    (feet = patches of the lowest layer) of robust distance >= 20 (softregen.targets). Writes
-#    <class>.vxa, <class>_genome.npz (the growth NCA that grew it) and <class>.json; multiped.json last, and only when the pick succeeds (the
-#    candidates' CSV is written either way).
+#    <class>.vxa, <class>_genome.npz (the growth NCA that grew it) and <class>.json;
+#    multiped.json last, and only when the pick succeeds (the candidates' CSV either way).
 PAPER_TARGETS := biped tripod multiped
 TARGETS_DIR := data/morphologies
 TARGETS_DONE := $(TARGETS_DIR)/multiped.json
