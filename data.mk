@@ -134,10 +134,13 @@ $(TARGETS_DONE): $(addsuffix /best_trajectory.npz,$(EVO_ROBUST))
 	  --candidates $(TARGETS_DIR)/targets_candidates.csv
 
 # 3. Table 1, Fig. 5: regen-evolve at the paper's scale (population 1000, 1000 generations, left
-#    cut) on each target, with both network types the paper compared.
+#    cut) on each target, with both network types the paper compared. The damaged start is the
+#    target's own growth with the left side emptied (alpha 0 there, growth's alphas elsewhere), as
+#    the paper describes (--grown-by).
 REGEN_EVO_PAPER := $(foreach t,$(PAPER_TARGETS),$(foreach n,ff lstm,$(REGEN_EVO)/$(t)_$(n)))
 $(addsuffix /locomotion.json,$(REGEN_EVO_PAPER)): $(REGEN_EVO)/%/locomotion.json: $(TARGETS_DONE)
 	$(SOFTREGEN) regen-evolve $(TARGETS_DIR)/$(firstword $(subst _, ,$*)).vxa --network $(lastword $(subst _, ,$*)) \
+	  --grown-by $(TARGETS_DIR)/$(firstword $(subst _, ,$*))_genome.npz \
 	  --population 1000 --generations 1000 --damage left --seed 0 --quiet --locomotion --out $(@D)
 
 # 4. Tables 2-3, Figs. 6-8: train-regen with its defaults on each target, then

@@ -461,12 +461,37 @@ def _add_regen_evolve(sub):
     p.add_argument("--generations", type=int, default=1000, help="default 1000 (paper)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--largest-component", action="store_true", help="use the target's largest piece")
+    p.add_argument("--grown-by", metavar="GENOME", default=None,
+                   help="the growth genome that grew TARGET (softregen grow's format, e.g. pick-targets' "
+                        "<class>_genome.npz): the damaged start keeps the alphas growth left in the surviving "
+                        "cells, as the paper's; without it every surviving voxel starts with alpha 1")
     p.add_argument("--tiny", action="store_true", help="toy settings (tests, SCALE=tiny notebooks)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--locomotion", action="store_true",
                    help="also simulate the original, damaged and regrown bodies (paper 3D settings) "
                         "into DIR/locomotion.json")
     p.set_defaults(func=_cmd_regen_evolve)
+
+
+def _regen_task(args, m, damage_kind: str):
+    """The damaged start: from the growth that made TARGET (--grown-by), else from the body."""
+    import numpy as np
+
+    from . import evolve, regen_evolve
+
+    if args.grown_by is None:
+        return regen_evolve.start_from_body(m, damage_kind)
+    try:
+        genome, gcfg, _ = evolve.load_genome(args.grown_by)
+    except FileNotFoundError as e:
+        raise UserError(str(e)) from None
+    if gcfg.dim != 3:
+        raise UserError(f"{args.grown_by}: a {gcfg.dim}D growth genome; the regeneration NCA regrows 3D bodies")
+    task = regen_evolve.start_from_growth(genome, gcfg, damage_kind)
+    if not np.array_equal(task.target, m):
+        raise UserError(f"{args.grown_by} grows a body other than {args.target} "
+                        f"({int((task.target != m).sum())} of {m.size} cells differ)")
+    return task
 
 
 def _cmd_regen_evolve(args):
@@ -485,7 +510,7 @@ def _cmd_regen_evolve(args):
             cfg = regen_evolve.RegenEvolutionConfig.paper(
                 args.network, damage=args.damage, population=args.population,
                 generations=args.generations, truncation=t, elitism=min(t, args.population - 1))
-        task = regen_evolve.start_from_body(m, cfg.damage)
+        task = _regen_task(args, m, cfg.damage)
         out = regen_evolve.run(cfg, task, args.seed, args.out, progress=not args.quiet,
                                target_name=str(args.target))
     except ValueError as e:

@@ -139,3 +139,27 @@ def test_skipping_the_elites_gives_exactly_the_run_that_regrows_them(body, tmp_p
     new = regen_evolve.load_result(regen_evolve.run(cfg, task, 4, tmp_path / "new", progress=False))
     assert np.array_equal(old["genome"], new["genome"]) and np.array_equal(old["regrown"], new["regrown"])
     pd.testing.assert_frame_equal(old["generations"], new["generations"])
+
+
+def test_the_cli_starts_from_the_growth_that_made_the_target(tmp_path, capsys, body):
+    from softregen import cli, evolve
+
+    gcfg = growth.GrowthConfig.paper(3, "ff")
+    genome = growth.random_genomes(1, gcfg, np.random.default_rng(3))[0]
+    grown = growth.grow_one(genome, gcfg, history=False).morphology[0]
+    assert grown.any()
+    evolve.save_genome(tmp_path / "g.npz", genome, gcfg)
+    np.save(tmp_path / "t.npy", grown)
+    np.save(tmp_path / "other.npy", body)
+    argv = ["regen-evolve", str(tmp_path / "t.npy"), "--tiny", "--quiet", "--grown-by", str(tmp_path / "g.npz")]
+    assert cli.main(argv + ["--out", str(tmp_path / "run")]) == 0
+    capsys.readouterr()
+    start = regen_evolve.load_result(tmp_path / "run")["start_alpha"]
+    want = regen_evolve.start_from_growth(genome, gcfg, "left").start_alpha
+    assert np.allclose(start, want) and not np.all(np.isin(start, (0.0, 1.0)))  # growth's alphas, not 1
+    assert cli.main(["regen-evolve", str(tmp_path / "other.npy"), "--tiny", "--quiet", "--grown-by",
+                     str(tmp_path / "g.npz"), "--out", str(tmp_path / "run2")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "grows a body other than" in err and len(err.splitlines()) == 1
+    assert cli.main(argv[:-1] + [str(tmp_path / "missing.npz"), "--out", str(tmp_path / "run3")]) == 2
+    assert "no such genome file" in capsys.readouterr().err
