@@ -111,9 +111,12 @@ data/sim_fidelity/3d.json: $(wildcard reference/voxelyze/*_calibration.json) $(w
 # 1. Paper-scale 3D evolution (population 100, 300 generations, the voxel cost) with a fitness
 #    chaos cannot fool: every body simulated once at dt_frac 0.9, the top 20 % re-simulated at
 #    0.895 and 0.89 and selected on the median of the three (softregen.evolve.RESCORE_RULE).
-#    Both networks, as the paper's targets came from both (Biped, Tripod ff; Multiped lstm).
+#    Both networks, as the paper's targets came from both (Biped, Tripod ff; Multiped lstm); one
+#    seed each, as a run takes 4-5 h on a slow 2-core machine (add seeds, ROBUST_SEEDS="0 1", if
+#    the pick finds no three shapes among their candidates). A run stopped between sessions is
+#    committed with its checkpoint and continues from it (data/MANIFEST.md says how far it got).
 ROBUST_NETWORKS ?= ff lstm
-ROBUST_SEEDS ?= 0 1 2
+ROBUST_SEEDS ?= 0
 EVO_ROBUST := $(foreach n,$(ROBUST_NETWORKS),$(foreach s,$(ROBUST_SEEDS),$(EVO)/robust_3d_$(n)_p100_g300_s$(s)))
 
 $(addsuffix /best_trajectory.npz,$(EVO_ROBUST)): $(EVO)/robust_%/best_trajectory.npz:
