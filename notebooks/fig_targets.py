@@ -43,7 +43,8 @@ from softregen import morphology, render, targets
 print("rule:", targets.RULE.format(fractions=list(targets.ROBUST_DT_FRAC), min_distance=targets.MIN_DISTANCE))
 picked = paper.evolved_targets() if SCALE == "cached" else ()
 if SCALE == "tiny":
-    toy = dict(population=6, generations=3, sim_time=0.03, settle_time=0.01, empty_fitness=-20.0)
+    toy = dict(population=6, generations=3, sim_time=0.03, settle_time=0.01, empty_fitness=-20.0,
+               fitness_ensemble=3, fitness_rescore=0.2)
     runs = paper.toy_evolution_runs("targets_tiny", 3, ["ff"], seeds=(0,), **toy)
     cands = targets.candidates_from_runs(runs, per_run=4, final=4, sim_time=0.03, settle_time=0.01)
     table = targets.candidates_table(cands, min_distance=-np.inf)
@@ -79,6 +80,25 @@ else:
     cols_pick = []
 cols = ["run", "generation", "voxels", "feet", "class", "robust_distance", "distance_min", "distance_max", "walks_well"]
 table.sort_values("robust_distance", ascending=False)[cols + cols_pick].round(2)
+
+# %% [markdown]
+# ## The rescored evolution runs
+# The paper-scale 3D runs the targets come from (`--fitness-rescore 0.2`: the top 20 % of each
+# generation re-simulated at two more time-step fractions and selected on the median), with
+# the top single-run fitness beside the selected one: the gap is what a lucky run would have
+# been worth. A run still going shows the generations done so far.
+
+# %%
+robust = [paper.load_evolution_run(p) for p in runs] if SCALE == "tiny" else paper.load_robust_runs()
+if robust:
+    fig, axes = plt.subplots(1, len(robust), figsize=(5.5 * len(robust), 3.2), squeeze=False)
+    for ax, run in zip(axes[0], robust):
+        paper.plot_rescored_fitness(ax, run)
+    fig.tight_layout()
+    paper.save_figure(fig, "fig_targets_runs")
+    plt.show()
+else:
+    print("no rescored runs yet: make -f data.mk paper-evolution")
 
 # %% [markdown]
 # ## Robust distance against the number of feet

@@ -397,6 +397,27 @@ def load_evolution(dim: int, scale_name: str | None = None, *, exclude=(), finis
     return ([r for r in runs if r.finished] or runs) if finished_only else runs
 
 
+def load_robust_runs() -> list[EvolutionRun]:
+    """The rescored paper-scale 3D runs the targets are picked from (``data/evolution/robust_*``,
+    data.mk's paper-evolution), finished or still going (a run spans sessions)."""
+    root = data_dir() / "evolution"
+    return [load_evolution_run(p.parent) for p in sorted(root.glob("robust_*/generations.csv"))]
+
+
+def plot_rescored_fitness(ax, run: EvolutionRun) -> None:
+    """A rescored run's best fitness per generation, as selected (the median of the rescoring
+    runs) and as the best single run would have had it (``generations.csv``'s best_single_run)."""
+    g = run.generations
+    ax.plot(g["generation"], g["best"], label="best, rescored median (selected on)")
+    if "best_single_run" in g:
+        ax.plot(g["generation"], g["top_single_run"], lw=0.8, alpha=0.7, label="top single run")
+    state = "finished" if run.finished else f"{len(g)} of {run.config.generations} generations so far"
+    ax.set_title(f"{run.name} ({state})", fontsize=9)
+    ax.set_xlabel("generation")
+    ax.set_ylabel("fitness")
+    ax.legend(fontsize=7)
+
+
 def fitness_by_network(runs, labels: dict, column: str = "best_so_far") -> dict:
     """Per network of ``labels`` (name -> label) with runs: the mean over its runs of one
     generations.csv column with a bootstrapped 95 % CI (``evolve.fitness_curve``)."""
