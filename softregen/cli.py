@@ -131,6 +131,10 @@ def _cmd_evolve(args):
     t = result.generations
     if len(t):
         print(f"{out}: {len(t)} generations, best fitness {t['best_so_far'].iloc[-1]:.4f}")
+    if len(t) < config.generations:  # stopped by a SIGTERM: make must not take the run as done
+        print(f"softregen evolve: interrupted after generation {len(t)} of {config.generations}: "
+              f"rerun the same command to resume", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -515,6 +519,11 @@ def _cmd_regen_evolve(args):
                                target_name=str(args.target))
     except ValueError as e:
         raise UserError(str(e)) from None
+    if not (Path(out) / "result.npz").exists():  # stopped by a SIGTERM, checkpoint written
+        done = regen_evolve.checkpointed_generation(out)
+        print(f"softregen regen-evolve: interrupted after generation {done} of {cfg.generations}: "
+              f"rerun the same command to resume", file=sys.stderr)
+        return 1
     res = regen_evolve.load_result(out)
     row = {"out": str(out), "best_matches": float(res["best_matches"]), "grid_cells": int(res["grid_cells"]),
            "similarity": float(res["best_matches"]) / int(res["grid_cells"])}

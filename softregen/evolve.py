@@ -489,69 +489,11 @@ def run(config: EvolutionConfig, seed: int, out, *, backend=None, progress: bool
     own_backend = backend is None
     backend = backend or LocalBackend(config.make_fitness())
     t_session = time.perf_counter()
-    done = 0
     bar = tqdm(total=config.generations, initial=start, disable=not progress, unit="gen",
                desc=f"evolve {config.dim}D {config.network} seed {seed}")
     try:
-        while p.state.generation < config.generations:
-            if stop_after is not None and done >= stop_after:
-                break
-            t0 = time.perf_counter()
-            genomes = ga.ask(p.state)
-            bodies = growth.grow(genomes, gcfg, threads=1).morphology
-            t1 = time.perf_counter()
-            known = p.state.fitness if not config.reevaluate_elites else np.full(len(genomes), np.nan)
-            reuse = not config.reevaluate_elites
-            ev, n_eval, n_unique = evaluate_population(
-                bodies, known, backend, config.empty_fitness,
-                known_distance=p.known_distance if reuse else None,
-                known_diverged=p.known_diverged if reuse else None)
-            rescore_cols = {}
-            if config.fitness_rescore:
-                single = ev.fitness.copy()
-                verified = np.zeros(len(genomes), dtype=bool)
-                if reuse and p.known_single is not None:
-                    elite = ~np.isnan(known)
-                    single[elite] = p.known_single[elite]
-                    verified[elite] = p.known_rescored[elite]
-                ev, verified, n_rescored, rounds = rescore_top(
-                    bodies, ev, single, verified, config.rescore_count(), config.rescore_fitnesses(),
-                    backend, config.fitness_reduce)
-            t2 = time.perf_counter()
-            gen = p.state.generation
-            b = int(ga.ranking(ev.fitness)[0])
-            if config.fitness_rescore:  # the raw (single-run) best beside the robust one
-                rescore_cols = {"best_single_run": float(single[b]), "top_single_run": float(single.max()),
-                                "rescored": int(n_rescored), "rescore_rounds": int(rounds)}
-            best_so_far = max(p.best_fitness) if p.best_fitness else -np.inf
-            p.best_fitness.append(float(ev.fitness[b]))
-            p.best_distance.append(float(ev.distance[b]))
-            p.best_morphology.append(bodies[b])
-            p.best_genome_id.append(_genome_id(p, genomes[b]))
-            p.state = ga.tell(p.state, params, ev.fitness)
-            carried = p.state.parents[p.state.elite]  # elites' indices in the evaluated generation
-            p.known_distance = np.full(len(genomes), np.nan)
-            p.known_distance[p.state.elite] = ev.distance[carried]
-            p.known_diverged = np.zeros(len(genomes), dtype=bool)
-            p.known_diverged[p.state.elite] = ev.diverged[carried]
-            if config.fitness_rescore:
-                p.known_single = np.full(len(genomes), np.nan)
-                p.known_single[p.state.elite] = single[carried]
-                p.known_rescored = np.zeros(len(genomes), dtype=bool)
-                p.known_rescored[p.state.elite] = verified[carried]
-            t3 = time.perf_counter()
-            row = _stats_row(gen, ev, bodies, best_so_far, n_eval, n_unique, t1 - t0, t2 - t1, t3 - t0)
-            p.rows.append(_with_rescore(row, rescore_cols) if rescore_cols else row)
-            p.elapsed_s += t3 - t0
-            if gen == config.generations - 1:  # written before the checkpoint that ends the run
-                provenance.atomic_write_bytes(out / "final_population.npz", _npz_bytes(
-                    generation=np.int64(gen), population=genomes, fitness=ev.fitness,
-                    distance=ev.distance, diverged=ev.diverged, morphology=bodies))
-            _write_views(out, p, gcfg)
-            _save_checkpoint(out, p, gcfg.body_shape, gcfg.num_params)
-            done += 1
-            bar.update(1)
-            bar.set_postfix(best=f"{p.rows[-1]['best']:.3f}", mean=f"{p.rows[-1]['mean']:.3f}")
+        with provenance.sigterm_requests() as interrupted:  # a SIGTERM stops after this generation
+            _generations(config, p, out, gcfg, params, backend, bar, stop_after, interrupted)
     finally:
         bar.close()
         if own_backend:
@@ -559,6 +501,8 @@ def run(config: EvolutionConfig, seed: int, out, *, backend=None, progress: bool
 
     session["generations"] = [start, p.state.generation]
     session["wall_s"] = round(time.perf_counter() - t_session, 3)
+    if interrupted:
+        session["stopped_by"] = "SIGTERM"
     prov["wall_s"] = round(sum(s.get("wall_s", 0.0) for s in prov["sessions"]), 3)
     prov["generation_s_total"] = round(p.elapsed_s, 3)
     if p.state.generation >= config.generations:
@@ -570,6 +514,70 @@ def run(config: EvolutionConfig, seed: int, out, *, backend=None, progress: bool
         prov["status"] = "stopped"
     provenance.atomic_write_json(prov_path, prov)
     return out
+
+
+def _generations(config, p: _Progress, out: Path, gcfg, params, backend, bar, stop_after, interrupted) -> None:
+    """The generations of one session, each checkpointed; ``p`` advances in place."""
+    done = 0
+    while p.state.generation < config.generations:
+        if (stop_after is not None and done >= stop_after) or interrupted:
+            break
+        t0 = time.perf_counter()
+        genomes = ga.ask(p.state)
+        bodies = growth.grow(genomes, gcfg, threads=1).morphology
+        t1 = time.perf_counter()
+        known = p.state.fitness if not config.reevaluate_elites else np.full(len(genomes), np.nan)
+        reuse = not config.reevaluate_elites
+        ev, n_eval, n_unique = evaluate_population(
+            bodies, known, backend, config.empty_fitness,
+            known_distance=p.known_distance if reuse else None,
+            known_diverged=p.known_diverged if reuse else None)
+        rescore_cols = {}
+        if config.fitness_rescore:
+            single = ev.fitness.copy()
+            verified = np.zeros(len(genomes), dtype=bool)
+            if reuse and p.known_single is not None:
+                elite = ~np.isnan(known)
+                single[elite] = p.known_single[elite]
+                verified[elite] = p.known_rescored[elite]
+            ev, verified, n_rescored, rounds = rescore_top(
+                bodies, ev, single, verified, config.rescore_count(), config.rescore_fitnesses(),
+                backend, config.fitness_reduce)
+        t2 = time.perf_counter()
+        gen = p.state.generation
+        b = int(ga.ranking(ev.fitness)[0])
+        if config.fitness_rescore:  # the raw (single-run) best beside the robust one
+            rescore_cols = {"best_single_run": float(single[b]), "top_single_run": float(single.max()),
+                            "rescored": int(n_rescored), "rescore_rounds": int(rounds)}
+        best_so_far = max(p.best_fitness) if p.best_fitness else -np.inf
+        p.best_fitness.append(float(ev.fitness[b]))
+        p.best_distance.append(float(ev.distance[b]))
+        p.best_morphology.append(bodies[b])
+        p.best_genome_id.append(_genome_id(p, genomes[b]))
+        p.state = ga.tell(p.state, params, ev.fitness)
+        carried = p.state.parents[p.state.elite]  # elites' indices in the evaluated generation
+        p.known_distance = np.full(len(genomes), np.nan)
+        p.known_distance[p.state.elite] = ev.distance[carried]
+        p.known_diverged = np.zeros(len(genomes), dtype=bool)
+        p.known_diverged[p.state.elite] = ev.diverged[carried]
+        if config.fitness_rescore:
+            p.known_single = np.full(len(genomes), np.nan)
+            p.known_single[p.state.elite] = single[carried]
+            p.known_rescored = np.zeros(len(genomes), dtype=bool)
+            p.known_rescored[p.state.elite] = verified[carried]
+        t3 = time.perf_counter()
+        row = _stats_row(gen, ev, bodies, best_so_far, n_eval, n_unique, t1 - t0, t2 - t1, t3 - t0)
+        p.rows.append(_with_rescore(row, rescore_cols) if rescore_cols else row)
+        p.elapsed_s += t3 - t0
+        if gen == config.generations - 1:  # written before the checkpoint that ends the run
+            provenance.atomic_write_bytes(out / "final_population.npz", _npz_bytes(
+                generation=np.int64(gen), population=genomes, fitness=ev.fitness,
+                distance=ev.distance, diverged=ev.diverged, morphology=bodies))
+        _write_views(out, p, gcfg)
+        _save_checkpoint(out, p, gcfg.body_shape, gcfg.num_params)
+        done += 1
+        bar.update(1)
+        bar.set_postfix(best=f"{p.rows[-1]['best']:.3f}", mean=f"{p.rows[-1]['mean']:.3f}")
 
 
 # --- reading a run back ------------------------------------------------------------------------

@@ -8,6 +8,7 @@ half-written checkpoint behind.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
@@ -104,3 +105,22 @@ def atomic_torch_save(obj, path) -> Path:
     buf = io.BytesIO()
     torch.save(obj, buf)
     return atomic_write_bytes(path, buf.getvalue())
+
+
+@contextlib.contextmanager
+def sigterm_requests():
+    """A list that each SIGTERM (``kill PID``) appends to while the block runs: a long run checks
+    it between units of work and stops cleanly, its checkpoint and records written, instead of
+    dying mid-write. Outside the main thread (where no handler can be installed) it stays empty."""
+    import signal
+    import threading
+
+    requests: list = []
+    if threading.current_thread() is not threading.main_thread():
+        yield requests
+        return
+    previous = signal.signal(signal.SIGTERM, lambda *_: requests.append(True))
+    try:
+        yield requests
+    finally:
+        signal.signal(signal.SIGTERM, previous)

@@ -231,10 +231,45 @@ def run(config: RegenEvolutionConfig, task: RegenTask, seed: int, out, *, progre
     else:
         state, rows, elapsed = ga.init(params, gcfg.num_params, seed), [], 0.0
         best = np.zeros(gcfg.num_params, np.float32)  # best-ever genome (rows hold its fitness)
-    t_session, done = time.perf_counter(), 0
+    t_session = time.perf_counter()
     bar = tqdm(total=config.generations, initial=state.generation, disable=not progress, unit="gen",
                desc=f"regen-evolve {target_name or ''} {config.network} seed {seed}")
+    with provenance.sigterm_requests() as interrupted:  # a SIGTERM stops after this generation
+        state, rows, best, elapsed, done = _generations(config, task, out, (state, rows, best, elapsed), bar,
+                                                        stop_after, interrupted, reevaluate_elites, params)
+    bar.close()
+    # Only a checkpointed generation counts: a stopped session resumes from the last one.
+    if state.generation < config.generations:
+        prov["status"] = "stopped"
+    else:
+        pd.DataFrame(rows).to_csv(out / "generations.csv.tmp", index=False)
+        (out / "generations.csv.tmp").replace(out / "generations.csv")
+        provenance.atomic_write_bytes(out / "result.npz", _npz(
+            genome=best, regrown=regrow(best[None], config, task)[0], target=task.target,
+            start_types=task.start_types, start_alpha=task.start_alpha,
+            best_matches=np.float64(max(r["best"] for r in rows)), grid_cells=np.int64(task.grid_cells)))
+        (out / "checkpoint.npz").unlink(missing_ok=True)
+        prov["status"] = "complete"
+    prov.setdefault("sessions", []).append({"code_version": provenance.code_version(),
+                                            "wall_s": round(time.perf_counter() - t_session, 3),
+                                            "generations_done": done,
+                                            **({"stopped_by": "SIGTERM"} if interrupted else {})})
+    prov["wall_s"] = round(sum(s["wall_s"] for s in prov["sessions"]), 3)
+    prov["generation_s_total"] = round(elapsed, 3)
+    provenance.atomic_write_json(prov_path, prov)
+    return out
+
+
+def _generations(config, task, out: Path, progress, bar, stop_after, interrupted, reevaluate_elites, params):
+    """The generations of one session; returns (state, rows, best, elapsed, generations done).
+    A SIGTERM ends the session after the generation it came in, checkpointed."""
+    state, rows, best, elapsed = progress
+    done = 0
     while state.generation < config.generations and (stop_after is None or done < stop_after):
+        if interrupted:
+            if _checkpointed_generation(out) != state.generation:
+                _checkpoint(out, state, rows, best, elapsed)
+            break
         t0 = time.perf_counter()
         genomes = ga.ask(state)
         fit = evaluate(genomes, config, task, None if reevaluate_elites else state.fitness)
@@ -252,26 +287,12 @@ def run(config: RegenEvolutionConfig, task: RegenTask, seed: int, out, *, progre
         bar.set_postfix(best=f"{fit[b]:.0f}/{task.grid_cells}")
         if state.generation % config.checkpoint_every == 0 or state.generation == config.generations:
             _checkpoint(out, state, rows, best, elapsed)
-    bar.close()
-    # Only a checkpointed generation counts: a stopped session resumes from the last one.
-    if state.generation < config.generations:
-        prov["status"] = "stopped"
-    else:
-        pd.DataFrame(rows).to_csv(out / "generations.csv.tmp", index=False)
-        (out / "generations.csv.tmp").replace(out / "generations.csv")
-        provenance.atomic_write_bytes(out / "result.npz", _npz(
-            genome=best, regrown=regrow(best[None], config, task)[0], target=task.target,
-            start_types=task.start_types, start_alpha=task.start_alpha,
-            best_matches=np.float64(max(r["best"] for r in rows)), grid_cells=np.int64(task.grid_cells)))
-        (out / "checkpoint.npz").unlink(missing_ok=True)
-        prov["status"] = "complete"
-    prov.setdefault("sessions", []).append({"code_version": provenance.code_version(),
-                                            "wall_s": round(time.perf_counter() - t_session, 3),
-                                            "generations_done": done})
-    prov["wall_s"] = round(sum(s["wall_s"] for s in prov["sessions"]), 3)
-    prov["generation_s_total"] = round(elapsed, 3)
-    provenance.atomic_write_json(prov_path, prov)
-    return out
+    return state, rows, best, elapsed, done
+
+
+def checkpointed_generation(path) -> int:
+    """The generations a run folder's checkpoint holds (0 without one)."""
+    return _checkpointed_generation(Path(path))
 
 
 def load_result(path) -> dict:

@@ -409,12 +409,7 @@ def train(target, out_dir, config: TrainConfig = TrainConfig(), *, seed: int = 0
         bar = tqdm(total=config.steps, initial=trainer.step, unit="step")
     stop = "steps"
     # SIGTERM (e.g. `kill PID`) ends the run cleanly after the current step: checkpoint, model, summary.
-    import signal
-
-    interrupted = []
-    previous = signal.signal(signal.SIGTERM, lambda *_: interrupted.append(True)) \
-        if threading_main() else None
-    with open(log_path, "a", newline="") as f:
+    with provenance.sigterm_requests() as interrupted, open(log_path, "a", newline="") as f:
         writer = csv.DictWriter(f, LOG_FIELDS)
         if new_log:
             writer.writeheader()
@@ -450,8 +445,6 @@ def train(target, out_dir, config: TrainConfig = TrainConfig(), *, seed: int = 0
                 trainer.save_checkpoint(ckpt)
         if trainer.step >= config.steps and trainer.converged():
             stop = trainer.converged()
-    if previous is not None:
-        signal.signal(signal.SIGTERM, previous)
     if bar is not None:
         bar.close()
     trainer.save_checkpoint(ckpt)
@@ -513,13 +506,6 @@ def grown_voxels(model: NCA, shape, cell, steps: int = 60, seed: int = 0) -> int
     from .nca import grow, types
 
     return int((types(grow(model, shape, steps, seed=seed, cell=cell), model.config) != EMPTY).sum())
-
-
-def threading_main() -> bool:
-    """Signal handlers can only be installed from the main thread."""
-    import threading
-
-    return threading.current_thread() is threading.main_thread()
 
 
 def _utc() -> str:

@@ -120,6 +120,33 @@ def test_a_killed_process_resumes_to_the_same_result(tmp_path):
     _assert_same(_results(full), _results(out))
 
 
+def test_a_sigterm_stops_after_the_generation_and_the_cli_says_so(tmp_path, monkeypatch, capsys):
+    argv = ["evolve", "--dim", "2", "--seed", "3", "--generations", "5", "--population", "8",
+            "--fitness", "stand-in", "--quiet"]
+    assert cli.main(argv + ["--out", str(tmp_path / "full")]) == 0
+    calls, grow = [], growth.grow
+
+    def grow_then_term(*a, **k):  # a SIGTERM arrives while a body grows in the first generation
+        calls.append(1)
+        if len(calls) == 2:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return grow(*a, **k)
+
+    monkeypatch.setattr(evolve.growth, "grow", grow_then_term)
+    capsys.readouterr()
+    assert cli.main(argv + ["--out", str(tmp_path / "part")]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err == "softregen evolve: interrupted after generation 1 of 5: rerun the same command to resume"
+    prov = json.loads((tmp_path / "part" / "provenance.json").read_text())
+    assert prov["status"] == "stopped" and prov["sessions"][-1]["stopped_by"] == "SIGTERM"
+    assert len(pd.read_csv(tmp_path / "part" / "generations.csv")) == 1  # the generation finished, checkpointed
+    assert (tmp_path / "part" / "checkpoint.npz").exists()
+    assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL  # the handler is gone after the run
+    monkeypatch.setattr(evolve.growth, "grow", grow)
+    assert cli.main(argv + ["--out", str(tmp_path / "part")]) == 0
+    _assert_same(_results(tmp_path / "full"), _results(tmp_path / "part"))
+
+
 def test_elites_are_not_re_evaluated_and_reuse_changes_nothing(tmp_path):
     config = _config(population=10, generations=4)
     a = evolve.run(config, 2, tmp_path / "a", progress=False)

@@ -34,3 +34,25 @@ def test_atomic_torch_save_round_trip(tmp_path):
 
     p = provenance.atomic_torch_save({"w": torch.ones(2)}, tmp_path / "ckpt.pt")
     assert torch.equal(torch.load(p)["w"], torch.ones(2))
+
+
+def test_sigterm_requests_collects_signals_and_puts_the_old_handler_back():
+    import signal
+    import threading
+
+    before = signal.getsignal(signal.SIGTERM)
+    with provenance.sigterm_requests() as asked:
+        assert not asked
+        os.kill(os.getpid(), signal.SIGTERM)  # the process lives on: the request is only recorded
+        assert asked == [True]
+    assert signal.getsignal(signal.SIGTERM) is before
+    seen = []
+
+    def in_a_thread():  # no handler can be installed there: nothing to collect, no error
+        with provenance.sigterm_requests() as asked:
+            seen.append(list(asked))
+
+    t = threading.Thread(target=in_a_thread)
+    t.start()
+    t.join()
+    assert seen == [[]]

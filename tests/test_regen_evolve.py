@@ -1,3 +1,5 @@
+import json
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -163,3 +165,39 @@ def test_the_cli_starts_from_the_growth_that_made_the_target(tmp_path, capsys, b
     assert "grows a body other than" in err and len(err.splitlines()) == 1
     assert cli.main(argv[:-1] + [str(tmp_path / "missing.npz"), "--out", str(tmp_path / "run3")]) == 2
     assert "no such genome file" in capsys.readouterr().err
+
+
+def test_a_sigterm_stops_regen_evolve_checkpointed_and_it_resumes_to_the_same_result(body, tmp_path, monkeypatch,
+                                                                                      capsys):
+    import os
+    import signal
+
+    from softregen import cli
+
+    np.save(tmp_path / "t.npy", body)
+    argv = ["regen-evolve", str(tmp_path / "t.npy"), "--tiny", "--quiet"]
+    assert cli.main(argv + ["--out", str(tmp_path / "full")]) == 0
+    calls, evaluate = [], regen_evolve.evaluate  # the tiny run checkpoints every 2 generations: the
+    # SIGTERM comes in generation 0 and the stop writes the checkpoint after it itself
+
+    def evaluate_then_term(*a, **k):
+        calls.append(1)
+        if len(calls) == 1:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return evaluate(*a, **k)
+
+    monkeypatch.setattr(regen_evolve, "evaluate", evaluate_then_term)
+    capsys.readouterr()
+    assert cli.main(argv + ["--out", str(tmp_path / "part")]) == 1
+    total = regen_evolve.RegenEvolutionConfig.tiny("ff").generations
+    assert capsys.readouterr().err.strip() == (f"softregen regen-evolve: interrupted after generation 1 of {total}: "
+                                               "rerun the same command to resume")
+    assert regen_evolve.checkpointed_generation(tmp_path / "part") == 1
+    prov = json.loads((tmp_path / "part" / "provenance.json").read_text())
+    assert prov["status"] == "stopped" and prov["sessions"][-1]["stopped_by"] == "SIGTERM"
+    monkeypatch.setattr(regen_evolve, "evaluate", evaluate)
+    assert cli.main(argv + ["--out", str(tmp_path / "part")]) == 0
+    a, b = regen_evolve.load_result(tmp_path / "full"), regen_evolve.load_result(tmp_path / "part")
+    assert np.array_equal(a["genome"], b["genome"]) and np.array_equal(a["regrown"], b["regrown"])
+    cols = ["best", "mean", "median"]
+    pd.testing.assert_frame_equal(a["generations"][cols], b["generations"][cols])
