@@ -58,7 +58,7 @@ elif picked:
     source = f"{len(table)} candidates from {table['run'].nunique()} evolution runs"
 else:
     stand_ins = paper.load_regen(SCALE)  # the reference bodies the regeneration notebooks use meanwhile
-    ms = [run.model[1]["target"] for run in stand_ins.values()]
+    ms = [run.target for run in stand_ins.values()]
     dist = targets.robust_distances(ms)
     cands = [targets.Candidate(m, tuple(d), run=name) for m, d, name in zip(ms, dist, stand_ins)]
     table = targets.candidates_table(cands)
