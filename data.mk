@@ -151,7 +151,9 @@ $(addsuffix /locomotion.json,$(REGEN_EVO_PAPER)): $(REGEN_EVO)/%/locomotion.json
 $(addprefix $(REGEN)/,$(addsuffix /model.pt,$(PAPER_TARGETS))): $(REGEN)/%/model.pt: $(TARGETS_DONE)
 	$(REGEN_TRAIN) $(TARGETS_DIR)/$*.vxa --seed 0 --out $(@D)
 
-.PHONY: paper-evolution paper-targets paper-regen-evolve paper-regen paper-pipeline
+.PHONY: paper-evolution paper-targets paper-regen-evolve paper-regen paper-pipeline paper-status
+paper-status:  # where each run stands, with the hours left at its rate so far
+	@$(PY) -c "from softregen import paper; print(paper.pipeline_status().to_string(index=False))"
 paper-evolution: $(addsuffix /best_trajectory.npz,$(EVO_ROBUST))
 paper-targets: $(TARGETS_DONE)
 paper-regen-evolve: $(addsuffix /locomotion.json,$(REGEN_EVO_PAPER))

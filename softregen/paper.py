@@ -599,3 +599,60 @@ def load_evolved_regen(scale_name: str | None = None, *, locomotion: bool = True
         best = max(done, key=lambda r: r.matches) if len(done) > 1 else (done or runs)[0]
         out[best.name] = best
     return out
+
+
+# --- the pipeline's progress (issue 13's runs span sessions) ----------------------------------
+
+def _progress_row(step: str, path: Path, done: int, total: int, unit: str, per: float | None,
+                  complete: bool) -> dict:
+    left = None if complete or per is None else per * (total - done) / 3600
+    state = "complete" if complete else ("unfinished" if done else "not started")
+    return {"step": step, "run": path.name, "state": state,
+            "done": done, "of": total, "unit": unit, "s_per_unit": None if per is None else round(per, 2),
+            "hours_left": None if left is None else round(left, 2)}
+
+
+def pipeline_status():
+    """Where data.mk's paper pipeline stands (``make -f data.mk paper-status``): one row per run
+    of its steps, with the generations or steps done, the seconds one took so far (the
+    machine's speed and load included) and the hours left at that rate. "unfinished" is a run
+    stopped between sessions, or one still running: the files cannot tell."""
+    import pandas as pd
+
+    from . import regen_evolve
+
+    rows, root = [], data_dir()
+    for path in sorted((root / "evolution").glob("robust_*")):
+        cfg = json.loads((path / "config.json").read_text())["config"] if (path / "config.json").exists() else {}
+        gens = len(pd.read_csv(path / "generations.csv")) if (path / "generations.csv").exists() else 0
+        prov = json.loads((path / "provenance.json").read_text()) if (path / "provenance.json").exists() else {}
+        # the median generation: a paused process (SIGSTOP) counts its pause in that generation's wall_s
+        per = float(pd.read_csv(path / "generations.csv")["wall_s"].median()) if gens else None
+        total = int(cfg.get("generations", 0))
+        rows.append(_progress_row("1 evolution", path, gens, total, "generation", per,
+                                  prov.get("status") == "complete" and gens == total))
+    picked = [s for s in TARGET_SLOTS if (root / "morphologies" / f"{s}.json").exists()]
+    rows.append({"step": "2 targets", "run": "morphologies", "state": "complete" if len(picked) == 3 else "not started",
+                 "done": len(picked), "of": 3, "unit": "target"})
+    for path in sorted(p for p in (root / "regen_evolved").glob("*_*") if p.name.split("_")[0] in TARGET_SLOTS):
+        cfg = json.loads((path / "config.json").read_text()).get("config", {}) if (path / "config.json").exists() else {}
+        prov = json.loads((path / "provenance.json").read_text()) if (path / "provenance.json").exists() else {}
+        complete = (path / "result.npz").exists()
+        total = int(cfg.get("generations", 0))
+        done = total if complete else regen_evolve.checkpointed_generation(path)
+        busy = prov.get("generation_s_total")
+        rows.append(_progress_row("3 regen-evolve", path, done, total, "generation",
+                                  busy / done if busy and done else None, complete))
+    for slot in TARGET_SLOTS:
+        path = root / "regen" / slot
+        if not path.is_dir():
+            continue
+        summary = json.loads((path / "summary.json").read_text()) if (path / "summary.json").exists() else {}
+        loss = pd.read_csv(path / "loss.csv") if (path / "loss.csv").exists() else None
+        steps = 0 if loss is None else len(loss)
+        budget = json.loads((path / "config.json").read_text())["config"]["steps"] if (path / "config.json").exists() else 0
+        complete = (path / "eval.json").exists()
+        rows.append(_progress_row("4 train-regen", path, steps, steps if complete else budget, "step",
+                                  float(loss["wall_s"].iloc[-1]) / steps if steps else None,
+                                  complete or summary.get("stop") not in (None, "interrupted")))
+    return pd.DataFrame(rows)

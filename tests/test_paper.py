@@ -255,3 +255,32 @@ def test_of_a_targets_runs_with_two_networks_the_better_one_is_shown(monkeypatch
     got = paper.load_evolved_regen("cached")
     best = max(matches, key=lambda n: (matches[n], n == "ff"))
     assert list(got) == [f"biped_{best}"] and got[f"biped_{best}"].paper == "Biped"
+
+
+def test_pipeline_status_says_how_far_each_run_got(monkeypatch, tmp_path):
+    import numpy as np
+
+    from softregen import evolve, morphology, regen_evolve, train
+
+    monkeypatch.setenv("SOFTREGEN_DATA", str(tmp_path))
+    cfg = evolve.EvolutionConfig.paper(2, "ff", population=6, generations=3, fitness="stand-in")
+    evolve.run(cfg, 0, tmp_path / "evolution" / "robust_toy", progress=False, stop_after=1)
+    evolve.run(cfg, 1, tmp_path / "evolution" / "robust_done", progress=False)
+    body = np.zeros((7, 7, 7), np.uint8)
+    body[0, 2:5, 2:5] = 1
+    rcfg = regen_evolve.RegenEvolutionConfig.tiny("ff")  # checkpoints every 2 generations
+    regen_evolve.run(rcfg, regen_evolve.start_from_body(body), 0, tmp_path / "regen_evolved" / "biped_ff",
+                     progress=False, stop_after=3)
+    train.tiny_run(tmp_path / "regen" / "tripod", steps=10)
+    (tmp_path / "morphologies").mkdir()
+    morphology.write_vxa(body, tmp_path / "morphologies" / "biped.vxa")
+    (tmp_path / "morphologies" / "biped.json").write_text(json.dumps({"name": "biped"}))
+    t = paper.pipeline_status().set_index("run")
+    assert (t.loc["robust_toy", "state"], t.loc["robust_toy", "done"], t.loc["robust_toy", "of"]) == ("unfinished", 1, 3)
+    assert t.loc["robust_toy", "hours_left"] >= 0 and t.loc["robust_toy", "s_per_unit"] > 0
+    assert (t.loc["robust_done", "state"], t.loc["robust_done", "done"]) == ("complete", 3)
+    assert (t.loc["morphologies", "state"], t.loc["morphologies", "done"]) == ("not started", 1)
+    # only checkpointed generations count: 3 ran, the checkpoint holds 2
+    assert (t.loc["biped_ff", "state"], t.loc["biped_ff", "done"], t.loc["biped_ff", "of"]) == (
+        "unfinished", 2, rcfg.generations)
+    assert (t.loc["tripod", "state"], t.loc["tripod", "done"]) == ("complete", 10)
