@@ -612,6 +612,10 @@ def _progress_row(step: str, path: Path, done: int, total: int, unit: str, per: 
             "hours_left": None if left is None else round(left, 2)}
 
 
+def _json_or_empty(path: Path) -> dict:
+    return json.loads(path.read_text()) if path.exists() else {}
+
+
 def pipeline_status():
     """Where data.mk's paper pipeline stands (``make -f data.mk paper-status``): one row per run
     of its steps, with the generations or steps done, the seconds one took so far (the
@@ -622,37 +626,29 @@ def pipeline_status():
     from . import regen_evolve
 
     rows, root = [], data_dir()
-    for path in sorted((root / "evolution").glob("robust_*")):
-        cfg = json.loads((path / "config.json").read_text())["config"] if (path / "config.json").exists() else {}
-        gens = len(pd.read_csv(path / "generations.csv")) if (path / "generations.csv").exists() else 0
-        prov = json.loads((path / "provenance.json").read_text()) if (path / "provenance.json").exists() else {}
+    for path in sorted((root / "evolution").glob("robust_*")):  # 1. the rescored evolution runs
+        total = int(_json_or_empty(path / "config.json").get("config", {}).get("generations", 0))
+        table = pd.read_csv(path / "generations.csv") if (path / "generations.csv").exists() else pd.DataFrame()
         # the median generation: a paused process (SIGSTOP) counts its pause in that generation's wall_s
-        per = float(pd.read_csv(path / "generations.csv")["wall_s"].median()) if gens else None
-        total = int(cfg.get("generations", 0))
-        rows.append(_progress_row("1 evolution", path, gens, total, "generation", per,
-                                  prov.get("status") == "complete" and gens == total))
-    picked = [s for s in TARGET_SLOTS if (root / "morphologies" / f"{s}.json").exists()]
+        per = float(table["wall_s"].median()) if len(table) else None
+        complete = _json_or_empty(path / "provenance.json").get("status") == "complete" and len(table) == total
+        rows.append(_progress_row("1 evolution", path, len(table), total, "generation", per, complete))
+    picked = [s for s in TARGET_SLOTS if (root / "morphologies" / f"{s}.json").exists()]  # 2. the targets
     rows.append({"step": "2 targets", "run": "morphologies", "state": "complete" if len(picked) == 3 else "not started",
                  "done": len(picked), "of": 3, "unit": "target"})
     for path in sorted(p for p in (root / "regen_evolved").glob("*_*") if p.name.split("_")[0] in TARGET_SLOTS):
-        cfg = json.loads((path / "config.json").read_text()).get("config", {}) if (path / "config.json").exists() else {}
-        prov = json.loads((path / "provenance.json").read_text()) if (path / "provenance.json").exists() else {}
-        complete = (path / "result.npz").exists()
-        total = int(cfg.get("generations", 0))
+        total = int(_json_or_empty(path / "config.json").get("config", {}).get("generations", 0))
+        complete = (path / "result.npz").exists()  # 3. Table 1's runs
         done = total if complete else regen_evolve.checkpointed_generation(path)
-        busy = prov.get("generation_s_total")
+        busy = _json_or_empty(path / "provenance.json").get("generation_s_total")
         rows.append(_progress_row("3 regen-evolve", path, done, total, "generation",
                                   busy / done if busy and done else None, complete))
-    for slot in TARGET_SLOTS:
-        path = root / "regen" / slot
+    for path in (root / "regen" / slot for slot in TARGET_SLOTS):  # 4. Tables 2-3's trainings
         if not path.is_dir():
             continue
-        summary = json.loads((path / "summary.json").read_text()) if (path / "summary.json").exists() else {}
-        loss = pd.read_csv(path / "loss.csv") if (path / "loss.csv").exists() else None
-        steps = 0 if loss is None else len(loss)
-        budget = json.loads((path / "config.json").read_text())["config"]["steps"] if (path / "config.json").exists() else 0
-        complete = (path / "eval.json").exists()
-        rows.append(_progress_row("4 train-regen", path, steps, steps if complete else budget, "step",
-                                  float(loss["wall_s"].iloc[-1]) / steps if steps else None,
-                                  complete or summary.get("stop") not in (None, "interrupted")))
+        loss = pd.read_csv(path / "loss.csv") if (path / "loss.csv").exists() else pd.DataFrame()
+        complete = (path / "eval.json").exists()  # trained and evaluated
+        budget = int(_json_or_empty(path / "config.json").get("config", {}).get("steps", 0))
+        rows.append(_progress_row("4 train-regen", path, len(loss), len(loss) if complete else budget, "step",
+                                  float(loss["wall_s"].iloc[-1]) / len(loss) if len(loss) else None, complete))
     return pd.DataFrame(rows)
