@@ -826,9 +826,10 @@ def main(argv=None) -> int:
         parser.print_help()
         return 2
     from .morphology import MorphologyError
+    from .sim import ArchUnavailable
 
     try:
         return int(args.func(args) or 0)
-    except (UserError, MorphologyError, FileNotFoundError) as e:
+    except (UserError, MorphologyError, FileNotFoundError, ArchUnavailable) as e:
         print(f"softregen {args.command}: error: {e}", file=sys.stderr)
         return 2

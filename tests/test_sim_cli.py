@@ -64,3 +64,21 @@ def test_locomotion_strip_from_a_trajectory(tmp_path, l_shape):
     axes = render.locomotion_strip(fig, tr["pos"], l_shape[l_shape > 0], times=tr["t"], n=4)
     assert len(axes) == 4
     plt.close(fig)
+
+
+def test_asking_for_a_gpu_that_is_not_there_is_one_clear_error(robot_files):
+    import os
+    import subprocess
+    import sys
+
+    a, _ = robot_files
+    env = {**os.environ, "SOFTREGEN_ARCH": "cuda"}
+    p = subprocess.run([sys.executable, "-m", "softregen", "simulate", str(a), "--sim-time", "0.01", "--quiet"],
+                       capture_output=True, text=True, env=env, timeout=300)
+    if p.returncode == 0:
+        pytest.skip("this machine has a GPU taichi can use")
+    assert p.returncode == 2 and p.stdout == ""
+    assert p.stderr.strip().splitlines()[-1] == (
+        "softregen simulate: error: SOFTREGEN_ARCH=cuda: taichi found no usable GPU on this machine (it would run "
+        "on the CPU instead); unset SOFTREGEN_ARCH to use the CPU")
+    assert "Traceback" not in p.stderr

@@ -43,6 +43,10 @@ class SimResult:
         return int(np.sum(self.voxels * self.steps))
 
 
+class ArchUnavailable(RuntimeError):
+    """SOFTREGEN_ARCH asks for a GPU that taichi cannot use here."""
+
+
 def init_taichi(arch: str | None = None) -> str:
     """Initialise taichi once per process: ``cpu`` unless ``arch`` or ``SOFTREGEN_ARCH`` says
     ``cuda`` (or ``gpu``). Later calls return the arch in use and change nothing."""
@@ -60,7 +64,11 @@ def init_taichi(arch: str | None = None) -> str:
     with contextlib.redirect_stdout(io.StringIO()):
         # fast_math stays off: the kernels test for NaN and rely on IEEE comparisons
         ti.init(arch=getattr(ti, want), default_fp=ti.f64, default_ip=ti.i32, fast_math=False,
-                offline_cache=True, log_level=ti.WARN, random_seed=0)
+                offline_cache=True, log_level=ti.ERROR if want != "cpu" else ti.WARN, random_seed=0)
+    got = ti.lang.impl.current_cfg().arch
+    if want != "cpu" and got in (ti.x64, ti.arm64):  # taichi falls back to the CPU without a GPU
+        raise ArchUnavailable(f"SOFTREGEN_ARCH={want}: taichi found no usable GPU on this machine (it would run on "
+                           f"the CPU instead); unset SOFTREGEN_ARCH to use the CPU")
     _STATE["arch"] = want
     return want
 
