@@ -94,6 +94,9 @@ def _add_evolve(sub):
                    help="simulate every body once, and only the top FRAC of each generation (e.g. 0.2) by "
                         "the whole --fitness-ensemble (default 3 runs with this option); bodies that then "
                         "rise into the top are rescored too (softregen.evolve.RESCORE_RULE)")
+    p.add_argument("--sim-precision", choices=("f64", "f32"), default="f64",
+                   help="the simulator's engine: f64, the reference (default), or f32, faster with "
+                        "the same physics (bench/sim_fidelity.py gives its agreement)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_evolve)
 
@@ -111,7 +114,8 @@ def _cmd_evolve(args):
             fitness=args.fitness, sim_time=args.sim_time, settle_time=args.settle_time,
             settle_early=not args.full_settle, empty_fitness=args.empty_fitness,
             fitness_ensemble=3 if args.fitness_rescore and args.fitness_ensemble == 1 else args.fitness_ensemble,
-            fitness_reduce=args.fitness_reduce, fitness_rescore=args.fitness_rescore)
+            fitness_reduce=args.fitness_reduce, fitness_rescore=args.fitness_rescore,
+            sim_precision=args.sim_precision)
     except ValueError as e:
         raise UserError(str(e)) from None
     try:

@@ -77,6 +77,7 @@ class EvolutionConfig:
     fitness_ensemble: int = 1  # simulator only: runs per body at dt_frac 0.9, 0.895, ... (1: the paper's single run)
     fitness_reduce: str = "median"  # simulator only: how an ensemble's runs make the fitness (median, min, mean)
     fitness_rescore: float = 0.0  # simulator only: rescore only the top fraction by the whole ensemble (0: every body)
+    sim_precision: str = "f64"  # simulator only: SimConfig.precision, "f64" (the reference) or "f32" (faster)
 
     def __post_init__(self):
         growth.GrowthConfig.paper(self.dim, self.network)  # validates dim and network
@@ -93,6 +94,10 @@ class EvolutionConfig:
             raise ValueError(f"fitness_rescore must be a fraction in [0, 1], got {self.fitness_rescore!r}")
         if self.fitness_rescore and self.fitness_ensemble < 2:
             raise ValueError("fitness_rescore needs fitness_ensemble >= 2 (the runs of a rescored body)")
+        if self.sim_precision not in ("f64", "f32"):
+            raise ValueError(f"sim_precision must be 'f64' or 'f32', got {self.sim_precision!r}")
+        if self.sim_precision != "f64" and self.fitness != "simulator":
+            raise ValueError("sim_precision applies to the simulator fitness only")
 
     @staticmethod
     def _selection(dim: int, population: int) -> tuple[int, int]:
@@ -161,6 +166,8 @@ class EvolutionConfig:
         overrides = {k: v for k, v in (("sim_time", self.sim_time), ("settle_time", self.settle_time))
                      if v is not None}
         overrides["settle_early"] = self.settle_early
+        if self.sim_precision != "f64":  # the reference engine's runs keep the overrides they had
+            overrides["precision"] = self.sim_precision
         return overrides
 
     def rescore_fitnesses(self) -> list:

@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -433,3 +434,27 @@ def test_a_rescored_run_resumes_exactly_and_rescoring_everyone_is_the_ensemble(t
     ens = evolve.run(EvolutionConfig.paper(3, "ff", **toy), 5, tmp_path / "ens", progress=False)
     cols = ["best", "mean", "median", "best_so_far", "best_distance", "diverged"]
     pd.testing.assert_frame_equal(pd.read_csv(every / "generations.csv")[cols], pd.read_csv(ens / "generations.csv")[cols])
+
+
+def test_an_f32_run_scores_with_the_f32_engine_and_old_configs_stay_f64(tmp_path, capsys):
+    from softregen.sim import SimConfig, simulate
+
+    out = tmp_path / "f32"
+    assert cli.main(["evolve", "--dim", "2", "--seed", "0", "--population", "4", "--generations", "2",
+                     "--sim-time", "0.03", "--settle-time", "0.01", "--sim-precision", "f32", "--quiet",
+                     "--out", str(out)]) == 0
+    run = evolve.load_run(out)
+    assert run.config.sim_precision == "f32"
+    assert json.loads((out / "config.json").read_text())["config"]["sim_precision"] == "f32"
+    g = int(run.best["best_generation"])
+    body = run.best_of(g)[1]
+    cfg = SimConfig.paper_2d(sim_time=0.03, settle_time=0.01, settle_early=True)
+    f32, f64 = (float(simulate([body], replace(cfg, precision=p)).fitness[0]) for p in ("f32", "f64"))
+    assert run.best["fitness"][g] == f32 and (f32 != f64 or not body.any())
+    old = EvolutionConfig.paper(2).to_dict()
+    del old["sim_precision"]  # a config.json written before the field: the reference engine
+    assert EvolutionConfig.from_dict(old).sim_precision == "f64"
+    with pytest.raises(ValueError, match="sim_precision must be"):
+        EvolutionConfig.paper(2, sim_precision="f16")
+    with pytest.raises(ValueError, match="simulator fitness only"):
+        EvolutionConfig.paper(2, fitness="stand-in", sim_precision="f32")
