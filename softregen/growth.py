@@ -255,9 +255,18 @@ def prune_unattached(bodies: np.ndarray) -> np.ndarray:
 
 
 # Individuals grown together in one batch of tensor ops. The whole population is split into
-# chunks of this size only so that each chunk's activations stay in the CPU cache (1.5-5x
-# faster than one population-wide batch on the 2-core development machine).
+# chunks only so that each chunk's activations stay in the CPU cache (1.5-5x faster than one
+# population-wide batch on the 2-core development machine). The widest activation is the
+# LSTM's gates, (chunk, cells, 4 x hidden): on a 7x7x7 body 8 individuals keep them near 3 MB,
+# 1.3x faster than 64 for regrowth (bench/growth_speed.py --chunk); the results do not depend
+# on the chunk (every product is per individual).
 CHUNK = 64
+CHUNK_LSTM_3D = 8
+
+
+def default_chunk(config: GrowthConfig) -> int:
+    """Individuals per batch of tensor ops for ``config`` (see CHUNK)."""
+    return CHUNK_LSTM_3D if config.network == "lstm" and config.dim == 3 else CHUNK
 
 
 @contextlib.contextmanager
@@ -274,7 +283,7 @@ def _torch_threads(n: int | None):
 
 
 @torch.no_grad()
-def grow(genomes, config: GrowthConfig, *, history: bool = False, chunk: int = CHUNK,
+def grow(genomes, config: GrowthConfig, *, history: bool = False, chunk: int | None = None,
          threads: int | None = None, start=None) -> Development:
     """Grow every genome of a (P, num_params) batch for ``config.steps`` steps.
 
@@ -283,8 +292,9 @@ def grow(genomes, config: GrowthConfig, *, history: bool = False, chunk: int = C
     history is the raw development: ``prune_unattached`` applies to the final bodies only.
 
     ``threads`` sets torch's thread count for the call (default: torch's setting, but one
-    thread for a batch smaller than one chunk, whose ops are too small to share: on a busy
-    machine, waiting for a second thread costs far more than it saves).
+    thread for a batch smaller than CHUNK, whose ops are too small to share: on a busy
+    machine, waiting for a second thread costs far more than it saves). ``chunk``: individuals
+    per batch of tensor ops (default ``default_chunk(config)``); it changes the speed only.
 
     ``start`` replaces the single-cell seed by a given body, ``(types, alpha)`` of the body
     region's shape, for every genome: regrowth of a damaged body (paper section 4.1). An LSTM's
@@ -293,7 +303,11 @@ def grow(genomes, config: GrowthConfig, *, history: bool = False, chunk: int = C
     g = _as_genome_batch(genomes, config)
     if start is not None:
         start = _as_start(start, config)
-    if threads is None and len(g) < chunk:
+    if chunk is None:
+        chunk = default_chunk(config)
+    elif isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
+        raise ValueError(f"chunk must be a positive number of individuals, got {chunk!r}")
+    if threads is None and len(g) < CHUNK:
         threads = 1
     with _torch_threads(threads):
         parts = [_grow_batch(g[i:i + chunk], config, history, start) for i in range(0, max(len(g), 1), chunk)]

@@ -173,6 +173,30 @@ def test_growth_is_deterministic_and_independent_of_batch():
     np.testing.assert_array_equal(growth.grow(genomes, config, threads=2).morphology, a)
 
 
+def test_lstm_regrowth_does_not_depend_on_the_chunk():
+    """3D LSTMs grow 8 individuals per batch by default (growth.default_chunk); every chunk
+    size gives the same development, from the seed and from a damaged start."""
+    config = GrowthConfig.paper_3d("lstm")
+    assert growth.default_chunk(config) == growth.CHUNK_LSTM_3D < growth.CHUNK
+    genomes = growth.random_genomes(19, config, np.random.default_rng(5), scale=0.3)
+    types = np.zeros(config.body_shape, np.uint8)
+    types[:, :, 4:] = 1
+    alpha = (types > 0).astype(np.float32)
+    for start in (None, (types, alpha)):
+        a = growth.grow(genomes, config, history=True, start=start)
+        for chunk in (1, 5, 64):
+            b = growth.grow(genomes, config, history=True, start=start, chunk=chunk)
+            for k in ("morphology", "types", "alpha"):
+                np.testing.assert_array_equal(getattr(b, k), getattr(a, k))
+
+
+@pytest.mark.parametrize("chunk", [0, -3, 2.5, True])
+def test_grow_rejects_a_bad_chunk(chunk):
+    config = GrowthConfig.paper_2d()
+    with pytest.raises(ValueError, match="chunk must be a positive number"):
+        growth.grow(np.zeros((2, config.num_params), np.float32), config, chunk=chunk)
+
+
 def test_prune_unattached_keeps_face_connected_voxels_only():
     b = np.zeros((1, 4, 4, 4), np.uint8)
     b[0, 0, 0, 0] = 3  # alone
