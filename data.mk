@@ -129,11 +129,18 @@ $(addsuffix /best_trajectory.npz,$(EVO_ROBUST)): $(EVO)/robust_%/best_trajectory
 #    (feet = patches of the lowest layer) of robust distance >= 20 (softregen.targets). Writes
 #    <class>.vxa, <class>_genome.npz (the growth NCA that grew it) and <class>.json;
 #    multiped.json last, and only when the pick succeeds (the candidates' CSV either way).
+#    The targets come from the feed-forward run (TARGET_NETWORKS): its candidates already had
+#    walkers of 1, 3 and 4 feet above 20 voxel lengths at generation 123, while the LSTM run's
+#    best was 13.3 at generation 50 with 250 generations (about 3 h here) to go, and the
+#    steps after this one should not wait on it. TARGET_NETWORKS="ff lstm" picks from both
+#    (and so starts the later steps again).
+TARGET_NETWORKS ?= ff
+EVO_TARGETS := $(foreach n,$(TARGET_NETWORKS),$(foreach s,$(ROBUST_SEEDS),$(EVO)/robust_3d_$(n)_p100_g300_s$(s)))
 PAPER_TARGETS := biped tripod multiped
 TARGETS_DIR := data/morphologies
 TARGETS_DONE := $(TARGETS_DIR)/multiped.json
-$(TARGETS_DONE): $(addsuffix /best_trajectory.npz,$(EVO_ROBUST))
-	$(SOFTREGEN) pick-targets $(EVO_ROBUST) --per-run 10 --final 20 --out $(TARGETS_DIR) \
+$(TARGETS_DONE): $(addsuffix /best_trajectory.npz,$(EVO_TARGETS))
+	$(SOFTREGEN) pick-targets $(EVO_TARGETS) --per-run 10 --final 20 --out $(TARGETS_DIR) \
 	  --candidates $(TARGETS_DIR)/targets_candidates.csv
 
 # 3. Table 1, Fig. 5: regen-evolve at the paper's scale (population 1000, 1000 generations, left

@@ -114,3 +114,21 @@ def tell(state: GAState, params: GAParams, fitness) -> GAState:
     return replace(state, generation=state.generation + 1, population=population, fitness=known,
                    parents=np.concatenate([elites, parent_idx]).astype(np.int64),
                    elite=np.arange(params.population) < params.elitism)
+
+
+def replay(params: GAParams, num_params: int, seed: int, fitness_history) -> GAState:
+    """The state after ``init`` and one ``tell`` per row of ``fitness_history`` (G, population).
+
+    A generation's population depends only on the seed and the fitness seen so far, so
+    replaying the fitness a run recorded rebuilds its state exactly, without evaluating anyone:
+    a checkpoint need not hold the population (a 1000-genome LSTM population is 109 MB; its
+    fitness history over 1000 generations 8 MB, less compressed).
+    """
+    hist = np.asarray(fitness_history, dtype=np.float64)
+    if hist.ndim != 2 or hist.shape[1] != params.population:
+        raise ValueError(f"fitness history must have shape (generations, {params.population}), got {hist.shape}")
+    state = init(params, num_params, seed)
+    for fitness in hist:
+        state = tell(state, params, fitness)
+    return state
+

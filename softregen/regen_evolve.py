@@ -151,12 +151,13 @@ def evaluate(genomes, config: RegenEvolutionConfig, task: RegenTask, known=None)
 
 # --- a run ------------------------------------------------------------------------------------
 
-def _checkpoint(out: Path, state: ga.GAState, rows: list, best: np.ndarray, elapsed: float):
-    # Uncompressed: random float32 weights shrink by 7 % at most, and compressing a paper-size
-    # population (32 MB ff, 109 MB lstm) costs 3-9 s, as much as a generation.
+def _checkpoint(out: Path, state: ga.GAState, history: list, rows: list, best: np.ndarray, elapsed: float):
+    """The run so far, without its population: ``history`` holds the fitness ``tell`` was given
+    each generation, from which ``ga.replay`` rebuilds the state exactly (a few MB where the
+    population of a paper-size LSTM run is 109 MB: small enough to commit an unfinished run)."""
     provenance.atomic_write_bytes(out / "checkpoint.npz", _npz(
-        compress=False, generation=np.int64(state.generation), population=state.population, fitness=state.fitness,
-        parents=state.parents, elite=state.elite, seed=np.int64(state.seed),
+        generation=np.int64(state.generation), seed=np.int64(state.seed),
+        fitness_history=np.asarray(history, dtype=np.float64).reshape(len(history), -1),
         rows=np.array(json.dumps(rows)), best=best, elapsed=np.float64(elapsed)))
 
 
@@ -175,12 +176,18 @@ def _checkpointed_generation(out: Path) -> int:
         return int(z["generation"])
 
 
-def _restore(out: Path) -> tuple[ga.GAState, list, np.ndarray, float]:
+def _restore(out: Path, params: ga.GAParams, num_params: int) -> tuple[ga.GAState, list, list, np.ndarray, float]:
+    """(state, fitness history, rows, best genome, seconds so far) of a checkpoint."""
     with np.load(out / "checkpoint.npz") as z:
-        state = ga.GAState(generation=int(z["generation"]), population=z["population"],
-                           fitness=z["fitness"], parents=z["parents"], elite=z["elite"],
-                           seed=int(z["seed"]))
-        return state, json.loads(str(z["rows"])), z["best"], float(z["elapsed"])
+        generation, seed, rows = int(z["generation"]), int(z["seed"]), json.loads(str(z["rows"]))
+        best, elapsed = z["best"], float(z["elapsed"])
+        if "fitness_history" not in z.files:
+            raise ValueError(f"{out}/checkpoint.npz holds a whole population (a checkpoint from before "
+                             "replayable checkpoints): finish the run with that code version, or start again")
+        history = list(z["fitness_history"])
+    if len(history) != generation:
+        raise ValueError(f"{out}/checkpoint.npz: {len(history)} generations of fitness for generation {generation}")
+    return ga.replay(params, num_params, seed, history), history, rows, best, elapsed
 
 
 def run(config: RegenEvolutionConfig, task: RegenTask, seed: int, out, *, progress: bool = True,
@@ -190,7 +197,8 @@ def run(config: RegenEvolutionConfig, task: RegenTask, seed: int, out, *, progre
     Writes ``config.json`` (config, seed, task), ``generations.csv`` (best, mean, quantiles
     of the matched cells), ``result.npz`` (best genome, its regrown body, the task),
     ``provenance.json``. ``stop_after`` ends the session after that many generations, as a
-    kill would. The checkpoint (the whole population) is removed once the run is complete.
+    kill would. The checkpoint (the fitness history, from which ga.replay rebuilds the
+    population) is removed once the run is complete.
     ``reevaluate_elites`` regrows the elites every generation as well (the results are the
     same, only slower: see ``evaluate``).
     """
@@ -227,16 +235,16 @@ def run(config: RegenEvolutionConfig, task: RegenTask, seed: int, out, *, progre
 
     gcfg, params = config.growth_config(), config.ga_params()
     if (out / "checkpoint.npz").exists():
-        state, rows, best, elapsed = _restore(out)
+        state, history, rows, best, elapsed = _restore(out, params, gcfg.num_params)
     else:
-        state, rows, elapsed = ga.init(params, gcfg.num_params, seed), [], 0.0
+        state, history, rows, elapsed = ga.init(params, gcfg.num_params, seed), [], [], 0.0
         best = np.zeros(gcfg.num_params, np.float32)  # best-ever genome (rows hold its fitness)
     t_session = time.perf_counter()
     bar = tqdm(total=config.generations, initial=state.generation, disable=not progress, unit="gen",
                desc=f"regen-evolve {target_name or ''} {config.network} seed {seed}")
     with provenance.sigterm_requests() as interrupted:  # a SIGTERM stops after this generation
-        state, rows, best, elapsed, done = _generations(config, task, out, (state, rows, best, elapsed), bar,
-                                                        stop_after, interrupted, reevaluate_elites, params)
+        state, rows, best, elapsed, done = _generations(config, task, out, (state, history, rows, best, elapsed),
+                                                        bar, stop_after, interrupted, reevaluate_elites, params)
     bar.close()
     # Only a checkpointed generation counts: a stopped session resumes from the last one.
     if state.generation < config.generations:
@@ -262,13 +270,14 @@ def run(config: RegenEvolutionConfig, task: RegenTask, seed: int, out, *, progre
 
 def _generations(config, task, out: Path, progress, bar, stop_after, interrupted, reevaluate_elites, params):
     """The generations of one session; returns (state, rows, best, elapsed, generations done).
-    A SIGTERM ends the session after the generation it came in, checkpointed."""
-    state, rows, best, elapsed = progress
+    A SIGTERM ends the session after the generation it came in, checkpointed. ``history``
+    (in ``progress``) gains each generation's fitness, as given to ``tell``."""
+    state, history, rows, best, elapsed = progress
     done = 0
     while state.generation < config.generations and (stop_after is None or done < stop_after):
         if interrupted:
             if _checkpointed_generation(out) != state.generation:
-                _checkpoint(out, state, rows, best, elapsed)
+                _checkpoint(out, state, history, rows, best, elapsed)
             break
         t0 = time.perf_counter()
         genomes = ga.ask(state)
@@ -281,12 +290,13 @@ def _generations(config, task, out: Path, progress, bar, stop_after, interrupted
         if fit[b] > max((r["best"] for r in rows[:-1]), default=-np.inf):
             best = genomes[b].copy()
         state = ga.tell(state, params, fit)
+        history.append(fit)
         elapsed += time.perf_counter() - t0
         done += 1
         bar.update(1)
         bar.set_postfix(best=f"{fit[b]:.0f}/{task.grid_cells}")
         if state.generation % config.checkpoint_every == 0 or state.generation == config.generations:
-            _checkpoint(out, state, rows, best, elapsed)
+            _checkpoint(out, state, history, rows, best, elapsed)
     return state, rows, best, elapsed, done
 
 

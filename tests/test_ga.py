@@ -102,3 +102,21 @@ def test_bad_params_are_rejected(kwargs, match):
 def test_seed_must_be_a_non_negative_integer(params):
     with pytest.raises(ValueError, match="seed"):
         ga.init(params, 4, seed=-1)
+
+
+def test_replay_of_the_fitness_history_rebuilds_the_state_exactly(params):
+    rng = np.random.default_rng(2)
+    state, history = ga.init(params, 30, seed=4), []
+    for g in range(5):
+        f = np.where(np.isnan(state.fitness), rng.normal(size=40), state.fitness)  # elites keep theirs
+        f[rng.integers(40)] = np.nan  # a failed evaluation ranks last
+        history.append(f)
+        state = ga.tell(state, params, f)
+    again = ga.replay(params, 30, 4, history)
+    assert again.generation == state.generation == 5
+    for k in ("population", "fitness", "parents", "elite"):
+        np.testing.assert_array_equal(getattr(again, k), getattr(state, k))
+    np.testing.assert_array_equal(ga.replay(params, 30, 4, np.zeros((0, 40))).population,
+                                  ga.init(params, 30, 4).population)
+    with pytest.raises(ValueError, match=r"fitness history must have shape \(generations, 40\)"):
+        ga.replay(params, 30, 4, np.zeros((3, 39)))

@@ -77,6 +77,21 @@ def test_regeneration_run_is_seeded_and_resumes_to_the_same_result(body, tmp_pat
     assert ra["best_matches"] == regen_evolve.matches(ra["regrown"][None], task)[0]
 
 
+def test_the_checkpoint_is_the_fitness_history_not_the_population(body, tmp_path):
+    cfg = regen_evolve.RegenEvolutionConfig.tiny("lstm")
+    task = regen_evolve.start_from_body(body, "left")
+    out = tmp_path / "part"
+    regen_evolve.run(cfg, task, 3, out, progress=False, stop_after=cfg.checkpoint_every)
+    with np.load(out / "checkpoint.npz") as z:
+        assert "population" not in z.files
+        assert z["fitness_history"].shape == (cfg.checkpoint_every, cfg.population)
+    # The old layout (a whole population) is refused with a one-line reason, not misread.
+    np.savez(out / "checkpoint.npz", generation=np.int64(2), population=np.zeros((cfg.population, 3)),
+             seed=np.int64(3), rows=np.array("[]"), best=np.zeros(3), elapsed=np.float64(0))
+    with pytest.raises(ValueError, match="holds a whole population"):
+        regen_evolve.run(cfg, task, 3, out, progress=False)
+
+
 def test_a_folder_holding_another_run_is_refused(body, tmp_path):
     cfg = regen_evolve.RegenEvolutionConfig.tiny()
     task = regen_evolve.start_from_body(body, "left")
