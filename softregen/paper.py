@@ -183,6 +183,10 @@ REFERENCE_TARGETS = ("walker-047", "legged-025", "legged-038")
 # folder under data/regen/ and data/regen_evolved/; its other keys are shown as they are.
 TARGET_SLOTS = tuple(t.lower() for t in PAPER_TARGETS)
 RUN_KINDS = ("regen", "regen_evolved")
+# The file a run of each kind writes last (its data.mk target): a folder without it holds a run
+# still under way (a training, or a regen-evolve run committed with its checkpoint between
+# sessions), which the figures leave out until it is finished.
+FINISHED = {"regen": "eval.json", "regen_evolved": "locomotion.json"}
 
 
 @dataclass(frozen=True)
@@ -215,14 +219,14 @@ def regen_targets(kind: str = "regen") -> tuple[Target, ...]:
     """The bodies whose ``data/<kind>/`` runs the regeneration figures and tables show, in the
     paper's order (Biped, Tripod, Multiped), each with the paper target it stands for.
 
-    The evolved targets (``evolved_targets``) whose ``kind`` run is cached come first, and the
-    reference bodies follow as extra rows (paper None). While none of them is cached (or no
-    target is recorded) the reference bodies stand in for the paper's targets.
+    The evolved targets (``evolved_targets``) with a finished ``kind`` run (``FINISHED``) come
+    first, and the reference bodies follow as extra rows (paper None). While none of them has
+    one (or no target is recorded) the reference bodies stand in for the paper's targets.
     """
     if kind not in RUN_KINDS:
         raise ValueError(f"kind must be one of {RUN_KINDS}, got {kind!r}")
     root = data_dir() / kind
-    evolved = [t for t in evolved_targets() if _run_folders(root, t.name)]
+    evolved = [t for t in evolved_targets() if _run_folders(root, t.name, FINISHED[kind])]
     if not evolved:
         return tuple(Target(n, p) for n, p in zip(REFERENCE_TARGETS, PAPER_TARGETS))
     names = {t.name for t in evolved}
@@ -230,10 +234,12 @@ def regen_targets(kind: str = "regen") -> tuple[Target, ...]:
     return tuple(evolved + extras)
 
 
-def _run_folders(root: Path, name: str) -> list[Path]:
+def _run_folders(root: Path, name: str, finished: str | None = None) -> list[Path]:
     """A target's run folders under ``root``: ``<name>``, or one per network type,
-    ``<name>_ff`` and ``<name>_lstm`` (evolutionary regeneration ran both, as the paper did)."""
-    return [d for d in (root / name, root / f"{name}_ff", root / f"{name}_lstm") if d.is_dir()]
+    ``<name>_ff`` and ``<name>_lstm`` (evolutionary regeneration ran both, as the paper did);
+    with ``finished``, only those holding that file."""
+    found = [d for d in (root / name, root / f"{name}_ff", root / f"{name}_lstm") if d.is_dir()]
+    return [d for d in found if finished is None or (d / finished).exists()]
 
 
 # --- one loader per kind of cached run ------------------------------------------------------
@@ -594,7 +600,8 @@ def load_evolved_regen(scale_name: str | None = None, *, locomotion: bool = True
     for t in regen_targets("regen_evolved"):
         # Of a target's runs with different network types, the one that regrew more cells: the
         # paper reports "the highest performing network type" (section 4.1.2).
-        runs = [EvolvedRegenRun(d.name, d, t.paper) for d in _run_folders(root, t.name) or [root / t.name]]
+        finished = _run_folders(root, t.name, FINISHED["regen_evolved"])
+        runs = [EvolvedRegenRun(d.name, d, t.paper) for d in finished or _run_folders(root, t.name) or [root / t.name]]
         done = [r for r in runs if (r.path / "result.npz").exists()]
         best = max(done, key=lambda r: r.matches) if len(done) > 1 else (done or runs)[0]
         out[best.name] = best

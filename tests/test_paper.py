@@ -94,10 +94,14 @@ def test_evolved_targets_take_over_once_their_runs_are_cached(monkeypatch, tmp_p
     assert paper.regen_targets("regen")[0] == paper.Target("walker-047", "Biped")
     (tmp_path / "regen" / "biped").mkdir(parents=True)
     (tmp_path / "regen" / "legged-025").mkdir()
+    # A run under way (its folder, no eval.json yet) does not take over either.
+    assert paper.regen_targets("regen")[0] == paper.Target("walker-047", "Biped")
+    (tmp_path / "regen" / "biped" / "eval.json").write_text("{}")
     got = paper.regen_targets("regen")
     assert [(t.name, t.paper) for t in got] == [("biped", "Biped"), ("legged-025", None)]
     assert got[0].info["generation"] == 7
     (tmp_path / "regen" / "multiped").mkdir()
+    (tmp_path / "regen" / "multiped" / "eval.json").write_text("{}")
     assert [t.name for t in paper.regen_targets("regen")] == ["biped", "multiped", "legged-025"]  # paper order
     assert list(paper.regen_runs("cached")) == ["biped", "multiped", "legged-025"]
     # The other kind of run switches over on its own.
@@ -107,7 +111,10 @@ def test_evolved_targets_take_over_once_their_runs_are_cached(monkeypatch, tmp_p
 def test_a_target_record_may_name_its_run_folder(monkeypatch, tmp_path):
     monkeypatch.setenv("SOFTREGEN_DATA", str(tmp_path))
     _write_targets(tmp_path, {"tripod": {"name": "3d_ff_s1_g212", "class": "multiped"}})
-    (tmp_path / "regen_evolved" / "3d_ff_s1_g212").mkdir(parents=True)
+    (tmp_path / "regen_evolved" / "3d_ff_s1_g212_lstm").mkdir(parents=True)  # under way
+    (tmp_path / "regen_evolved" / "3d_ff_s1_g212_ff").mkdir()
+    assert paper.regen_targets("regen_evolved")[0].name == "walker-047"
+    (tmp_path / "regen_evolved" / "3d_ff_s1_g212_ff" / "locomotion.json").write_text("{}")
     assert paper.regen_targets("regen_evolved") == (paper.Target("3d_ff_s1_g212", "Tripod"),)
 
 
@@ -251,6 +258,7 @@ def test_of_a_targets_runs_with_two_networks_the_better_one_is_shown(monkeypatch
     for net in ("ff", "lstm"):
         out = regen_evolve.run(regen_evolve.RegenEvolutionConfig.tiny(net), task, 0,
                                tmp_path / "regen_evolved" / f"biped_{net}", progress=False)
+        (out / "locomotion.json").write_text("{}")  # what --locomotion writes last
         matches[net] = paper.EvolvedRegenRun(net, out).matches
     got = paper.load_evolved_regen("cached")
     best = max(matches, key=lambda n: (matches[n], n == "ff"))
