@@ -157,7 +157,7 @@ def _checkpoint(out: Path, state: ga.GAState, history: list, rows: list, best: n
     population of a paper-size LSTM run is 109 MB: small enough to commit an unfinished run)."""
     provenance.atomic_write_bytes(out / "checkpoint.npz", _npz(
         generation=np.int64(state.generation), seed=np.int64(state.seed),
-        fitness_history=np.asarray(history, dtype=np.float64).reshape(len(history), -1),
+        fitness_history=np.asarray(history, dtype=np.float64).reshape(len(history), len(state.population)),
         rows=np.array(json.dumps(rows)), best=best, elapsed=np.float64(elapsed)))
 
 
