@@ -258,8 +258,8 @@ def prune_unattached(bodies: np.ndarray) -> np.ndarray:
 # chunks only so that each chunk's activations stay in the CPU cache (1.5-5x faster than one
 # population-wide batch on the 2-core development machine). The widest activation is the
 # LSTM's gates, (chunk, cells, 4 x hidden): on a 7x7x7 body 8 individuals keep them near 3 MB,
-# 1.3x faster than 64 for regrowth (bench/growth_speed.py --chunk); the results do not depend
-# on the chunk (every product is per individual).
+# 1.1-1.3x faster than 64 (bench/growth_speed.py --chunk 64 8 --regrow BODY, from the seed and
+# after a cut); the results do not depend on the chunk (every product is per individual).
 CHUNK = 64
 CHUNK_LSTM_3D = 8
 
