@@ -40,13 +40,8 @@ from softregen import paper_values, render
 
 regen = paper.load_regen(SCALE)
 evolved = paper.load_evolved_regen(SCALE)
-# A target needs both kinds of run; pair them by the paper target they stand for (else by name).
-by_paper = {r.paper: r for r in regen.values() if r.paper}
-pairs = []
-for name, ev in evolved.items():
-    diff = by_paper.get(ev.paper) if ev.paper else regen.get(name)
-    if diff is not None:
-        pairs.append((name, ev, diff))
+# A target needs both kinds of run, of the same body (the toys of SCALE=tiny: the same paper target).
+pairs = paper.regen_pairs(regen, evolved, by_paper=SCALE == "tiny")
 if not pairs:
     raise paper.CacheError("no target has both an evolutionary (data/regen_evolved/) and a differentiable "
                            "(data/regen/) regeneration run; rebuild them with: make -f data.mk data")

@@ -166,8 +166,8 @@ if ratios:
     add("regrow", "", "regrown locomotion", min(ratios),
         f"lowest {100 * min(ratios):.0f}%; {sum(x > 0.8 for x in ratios)} of {len(ratios)} cuts above 80%",
         body="all bodies, all cuts", scale="distance / original", paper_target="")
-further = [(n, evolved[n].locomotion["regrown"], regen[n].locomotion["left"]["regrown"])
-           for n in evolved if n in regen and regen[n].locomotion]
+further = [(n, ev.locomotion["regrown"], diff.locomotion["left"]["regrown"])
+           for n, ev, diff in paper.regen_pairs(regen, evolved, by_paper=SCALE == "tiny") if diff.locomotion]
 if further:
     add("regrow", "", "Fig. 9: differentiable-regrown travels further than evolution-regrown", None,
         f"{sum(d > e for _, e, d in further)} of {len(further)} "

@@ -608,6 +608,30 @@ def load_evolved_regen(scale_name: str | None = None, *, locomotion: bool = True
     return out
 
 
+def target_of(run_name: str) -> str:
+    """The target body a run folder belongs to: ``biped_ff`` and ``biped_lstm`` -> ``biped``."""
+    for suffix in ("_ff", "_lstm"):
+        if run_name.endswith(suffix) and len(run_name) > len(suffix):
+            return run_name[: -len(suffix)]
+    return run_name
+
+
+def regen_pairs(regen: dict, evolved: dict, *, by_paper: bool = False) -> list:
+    """``[(name, EvolvedRegenRun, RegenRun)]``: each evolutionary-regeneration run with the
+    differentiable run of the same target body (``load_evolved_regen``, ``load_regen``), for
+    the figures that set the two side by side (paper Fig. 9). ``by_paper`` also pairs runs of
+    different bodies that stand for the same paper target (the SCALE=tiny toys)."""
+    papers = {r.paper: r for r in regen.values() if r.paper}
+    out = []
+    for name, ev in evolved.items():
+        diff = regen.get(target_of(name))
+        if diff is None and by_paper and ev.paper:
+            diff = papers.get(ev.paper)
+        if diff is not None:
+            out.append((name, ev, diff))
+    return out
+
+
 # --- the pipeline's progress (issue 13's runs span sessions) ----------------------------------
 
 def _progress_row(step: str, path: Path, done: int, total: int, unit: str, per: float | None,

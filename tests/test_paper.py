@@ -292,3 +292,17 @@ def test_pipeline_status_says_how_far_each_run_got(monkeypatch, tmp_path):
     assert (t.loc["biped_ff", "state"], t.loc["biped_ff", "done"], t.loc["biped_ff", "of"]) == (
         "unfinished", 2, rcfg.generations)
     assert (t.loc["tripod", "state"], t.loc["tripod", "done"]) == ("complete", 10)
+
+
+def test_regen_pairs_match_runs_of_the_same_body(tmp_path):
+    regen = {n: paper.RegenRun(n, tmp_path / n, p) for n, p in
+             (("biped", "Biped"), ("tripod", "Tripod"), ("walker-047", None))}
+    evolved = {n: paper.EvolvedRegenRun(n, tmp_path / n, p) for n, p in
+               (("biped_lstm", "Biped"), ("walker-047", None), ("legged-025", "Tripod"))}
+    assert paper.target_of("biped_ff") == paper.target_of("biped_lstm") == "biped"
+    assert paper.target_of("legged-025") == "legged-025" and paper.target_of("_ff") == "_ff"
+    # A stand-in for the Tripod (legged-025) is not paired with the evolved tripod's training.
+    got = [(n, d.name) for n, _, d in paper.regen_pairs(regen, evolved)]
+    assert got == [("biped_lstm", "biped"), ("walker-047", "walker-047")]
+    toy = paper.regen_pairs({"tiny": regen["biped"]}, {"toy": evolved["biped_lstm"]}, by_paper=True)
+    assert [(n, d.name) for n, _, d in toy] == [("toy", "biped")]
