@@ -126,9 +126,13 @@ $(addsuffix /best_trajectory.npz,$(EVO_ROBUST)): $(EVO)/robust_%/best_trajectory
 
 # 2. The targets: the 10 best distinct bodies of each run and the 20 fittest others of its last
 #    generation, simulated at five time-step fractions; the best biped, tripod and multiped
-#    (feet = patches of the lowest layer) of robust distance >= 20 (softregen.targets). Writes
-#    <class>.vxa, <class>_genome.npz (the growth NCA that grew it) and <class>.json;
-#    multiped.json last, and only when the pick succeeds (the candidates' CSV either way).
+#    (feet = patches of the lowest layer) of robust distance >= 20 that every cut bites
+#    (softregen.targets). Writes <class>.vxa, <class>_genome.npz (the growth NCA that grew it)
+#    and <class>.json for every class it can fill, and fails for a class it cannot (the
+#    candidates' CSV either way): only that target's runs then wait for more candidates. The
+#    later steps need their target's record to exist (order-only: picking again does not
+#    restart them; remove a target's run folders to redo them for a new body, which
+#    regen-evolve and train-regen refuse to mix with the old one).
 #    The targets come from the feed-forward run (TARGET_NETWORKS): its candidates already had
 #    walkers of 1, 3 and 4 feet above 20 voxel lengths at generation 123, while the LSTM run's
 #    best was 13.3 at generation 50 with 250 generations (about 3 h here) to go, and the
@@ -138,8 +142,8 @@ TARGET_NETWORKS ?= ff
 EVO_TARGETS := $(foreach n,$(TARGET_NETWORKS),$(foreach s,$(ROBUST_SEEDS),$(EVO)/robust_3d_$(n)_p100_g300_s$(s)))
 PAPER_TARGETS := biped tripod multiped
 TARGETS_DIR := data/morphologies
-TARGETS_DONE := $(TARGETS_DIR)/multiped.json
-$(TARGETS_DONE): $(addsuffix /best_trajectory.npz,$(EVO_TARGETS))
+TARGET_FILES := $(foreach t,$(PAPER_TARGETS),$(TARGETS_DIR)/$(t).json)
+$(TARGET_FILES): $(TARGETS_DIR)/%.json: $(addsuffix /best_trajectory.npz,$(EVO_TARGETS))
 	$(SOFTREGEN) pick-targets $(EVO_TARGETS) --per-run 10 --final 20 --out $(TARGETS_DIR) \
 	  --candidates $(TARGETS_DIR)/targets_candidates.csv
 
@@ -148,21 +152,22 @@ $(TARGETS_DONE): $(addsuffix /best_trajectory.npz,$(EVO_TARGETS))
 #    target's own growth with the left side emptied (alpha 0 there, growth's alphas elsewhere), as
 #    the paper describes (--grown-by).
 REGEN_EVO_PAPER := $(foreach t,$(PAPER_TARGETS),$(foreach n,ff lstm,$(REGEN_EVO)/$(t)_$(n)))
-$(addsuffix /locomotion.json,$(REGEN_EVO_PAPER)): $(REGEN_EVO)/%/locomotion.json: $(TARGETS_DONE)
+.SECONDEXPANSION:
+$(addsuffix /locomotion.json,$(REGEN_EVO_PAPER)): $(REGEN_EVO)/%/locomotion.json: | $$(TARGETS_DIR)/$$(firstword $$(subst _, ,$$*)).json
 	$(SOFTREGEN) regen-evolve $(TARGETS_DIR)/$(firstword $(subst _, ,$*)).vxa --network $(lastword $(subst _, ,$*)) \
 	  --grown-by $(TARGETS_DIR)/$(firstword $(subst _, ,$*))_genome.npz \
 	  --population 1000 --generations 1000 --damage left --seed 0 --quiet --locomotion --out $(@D)
 
 # 4. Tables 2-3, Figs. 6-8: train-regen with its defaults on each target, then
 #    regrow --damage all --locomotion ($(REGEN)/%/eval.json above).
-$(addprefix $(REGEN)/,$(addsuffix /model.pt,$(PAPER_TARGETS))): $(REGEN)/%/model.pt: $(TARGETS_DONE)
+$(addprefix $(REGEN)/,$(addsuffix /model.pt,$(PAPER_TARGETS))): $(REGEN)/%/model.pt: | $(TARGETS_DIR)/%.json
 	$(REGEN_TRAIN) $(TARGETS_DIR)/$*.vxa --seed 0 --out $(@D)
 
 .PHONY: paper-evolution paper-targets paper-regen-evolve paper-regen paper-pipeline paper-status
 paper-status:  # where each run stands, with the hours left at its rate so far
 	@$(PY) -c "from softregen import paper; print(paper.pipeline_status().to_string(index=False))"
 paper-evolution: $(addsuffix /best_trajectory.npz,$(EVO_ROBUST))
-paper-targets: $(TARGETS_DONE)
+paper-targets: $(TARGET_FILES)
 paper-regen-evolve: $(addsuffix /locomotion.json,$(REGEN_EVO_PAPER))
 paper-regen: $(addprefix $(REGEN)/,$(addsuffix /eval.json,$(PAPER_TARGETS)))
 paper-pipeline: paper-regen-evolve paper-regen

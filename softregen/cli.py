@@ -791,16 +791,25 @@ def _cmd_pick_targets(args):
     if args.candidates:  # written before the pick, so that a failed pick can be looked into
         Path(args.candidates).parent.mkdir(parents=True, exist_ok=True)
         targets.candidates_table(cands, min_d).to_csv(args.candidates, index=False)
-    try:
-        picks = targets.pick(cands, min_d)
-    except ValueError as e:
-        raise UserError(str(e) + (f" (every candidate's distances: {args.candidates})" if args.candidates else "")) from None
+    picks = targets.pick(cands, min_d, partial=True)
+    # The classes found are written (their runs can start); an older record of a class not
+    # found is removed, so that no target outlives the rule that no longer picks it.
+    found = {cls for cls, _ in picks}
+    for cls in targets.CLASSES:
+        if cls not in found:
+            for suffix in (".json", ".vxa", "_genome.npz"):
+                (Path(args.out) / f"{cls}{suffix}").unlink(missing_ok=True)
     targets.write_targets(picks, args.out, min_distance=min_d,
                           extra={"candidates": len(cands), "runs": [Path(r).name for r in args.runs]})
     for cls, c in picks:
         print(f"{args.out}/{cls}.vxa: {c.run} generation {c.generation}, {c.feet} feet, "
               f"{morphology.num_voxels(c.morphology)} voxels, robust distance {c.robust_distance:.2f} "
               f"({min(c.distances):.2f}-{max(c.distances):.2f})")
+    if len(picks) < len(targets.CLASSES):
+        lost = [cls for cls in targets.CLASSES if cls not in found]
+        raise UserError(f"no {' or '.join(lost)}: {targets.missing(cands, min_d)}"
+                        + (f" (every candidate's distances: {args.candidates})" if args.candidates else "")
+                        + "; add candidates from another run")
     return 0
 
 

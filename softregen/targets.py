@@ -14,14 +14,20 @@ picked from evolution runs by a written rule:
    the best robots of Voxelyze's random reference sets travel about 15), and the body is one
    face-connected piece (a regeneration target is one robot: train-regen's
    ``--largest-component`` then changes nothing).
-3. **Shape: the number of feet**, the face-connected patches of voxels in the body's lowest
+3. **Every cut bites.** Each of the six cuts of the regeneration experiments (``damage.CUTS``,
+   the outer three layers of the 7x7x7 grid on one side: paper Tables 1-3) removes part of the
+   body and leaves part of it. A body the left cut misses (a one-voxel wall on the right edge
+   of the grid, say) makes Table 1's damage no damage, and one a cut removes whole leaves
+   nothing to regrow from.
+4. **Shape: the number of feet**, the face-connected patches of voxels in the body's lowest
    layer (what stands on the floor at rest): biped 2, tripod 3, multiped 4 or more
    (monoped 1).
-4. **Pick.** For each of biped, tripod and multiped, the qualifying candidate of that class with
+5. **Pick.** For each of biped, tripod and multiped, the qualifying candidate of that class with
    the highest robust distance (ties: the narrower range over the five runs, then the
    earlier candidate). A class without one is filled by the best qualifying candidate whose
    number of feet is not yet among the picks, so the three still differ in shape (its record
-   names the class it has); fewer than three different numbers of feet is an error.
+   names the class it has). Fewer than three different numbers of feet is an error, and
+   ``pick(..., partial=True)`` returns the classes found (``missing`` says why the others are not).
 
 Identical bodies (a run's best often stays the same for many generations) count once, at
 the first generation that had them.
@@ -35,13 +41,14 @@ from pathlib import Path
 
 import numpy as np
 
-from . import morphology
+from . import damage, morphology
 
 ROBUST_DT_FRAC = (0.9, 0.85, 0.8, 0.75, 0.7)  # time-step fractions of the robust distance
 MIN_DISTANCE = 20.0  # voxel lengths: "walks well" (the reference sets' best travel about 15)
 CLASSES = ("biped", "tripod", "multiped")  # the paper's three targets, by number of feet
 RULE = ("robust distance = median distance over dt_frac {fractions}; keep one-piece bodies with robust "
-        "distance >= {min_distance}; feet = face-connected patches of the lowest layer (biped 2, tripod 3, "
+        "distance >= {min_distance} that each of the six cuts (outer 3 layers of a side) removes part of and leaves "
+        "part of; feet = face-connected patches of the lowest layer (biped 2, tripod 3, "
         "multiped >= 4, monoped 1); per class the highest robust distance (ties: narrower range, then "
         "earlier); a class without a body is filled by the best body with a number of feet not yet picked")
 
@@ -97,10 +104,26 @@ class Candidate:
                 "materials": morphology.counts(self.morphology)}
 
 
-def pick(candidates, min_distance: float = MIN_DISTANCE) -> list[tuple[str, Candidate]]:
-    """The three targets by the module's rule: ``[(class, candidate)]`` for biped, tripod, multiped."""
+def cuts_bite(m) -> bool:
+    """Each of the six cuts (``damage.CUTS``) removes part of body ``m`` and leaves part of it."""
+    filled = morphology.validate(m) > 0
+    return all(filled[cut].any() and filled[~cut].any()
+               for cut in (damage.cut_mask(filled.shape, kind) for kind in damage.CUTS))
+
+
+def eligible(c: Candidate, min_distance: float = MIN_DISTANCE) -> bool:
+    """Rules 2 and 3: one piece, robust distance >= ``min_distance``, every cut bites."""
+    return (c.robust_distance >= min_distance and morphology.components(c.morphology)[1] == 1
+            and cuts_bite(c.morphology))
+
+
+def pick(candidates, min_distance: float = MIN_DISTANCE, *, partial: bool = False) -> list[tuple[str, Candidate]]:
+    """The three targets by the module's rule: ``[(class, candidate)]`` for biped, tripod, multiped.
+
+    ``partial``: return the classes that could be filled (in that order) instead of raising
+    when fewer than three can."""
     cands = _distinct(candidates)
-    ok = [c for c in cands if c.robust_distance >= min_distance and morphology.components(c.morphology)[1] == 1]
+    ok = [c for c in cands if eligible(c, min_distance)]
     order = sorted(range(len(ok)), key=lambda i: (-ok[i].robust_distance, ok[i].spread, i))
     ranked = [ok[i] for i in order]
     picks: dict[str, Candidate] = {}
@@ -114,12 +137,21 @@ def pick(candidates, min_distance: float = MIN_DISTANCE) -> list[tuple[str, Cand
             best = next((c for c in ranked if c.feet not in taken), None)
             if best is not None:
                 picks[cls] = best
-    if len(picks) < len(CLASSES):
-        if not ok:
-            raise ValueError(f"none of {len(cands)} candidates is one piece travelling >= {min_distance} voxel lengths")
-        raise ValueError(f"{len(ok)} of {len(cands)} candidates travel >= {min_distance} voxel lengths, with "
-                         f"{sorted({c.feet for c in ok})} feet: three different numbers of feet are needed")
-    return [(cls, picks[cls]) for cls in CLASSES]
+    if len(picks) < len(CLASSES) and not partial:
+        raise ValueError(missing(candidates, min_distance))
+    return [(cls, picks[cls]) for cls in CLASSES if cls in picks]
+
+
+def missing(candidates, min_distance: float = MIN_DISTANCE) -> str:
+    """Why ``pick`` cannot fill all three classes from ``candidates`` (one line)."""
+    cands = _distinct(candidates)
+    ok = [c for c in cands if eligible(c, min_distance)]
+    if not ok:
+        return (f"none of {len(cands)} candidates is one piece travelling >= {min_distance} voxel lengths "
+                "that every cut bites")
+    return (f"{len(ok)} of {len(cands)} candidates are one piece, travel >= {min_distance} voxel lengths and "
+            f"are bitten by every cut, with {sorted({c.feet for c in ok})} feet: three different numbers of "
+            "feet are needed")
 
 
 def _distinct(candidates) -> list[Candidate]:
@@ -199,8 +231,9 @@ def candidates_from_runs(run_paths, per_run: int = 10, fractions=ROBUST_DT_FRAC,
 
 def candidates_table(candidates, min_distance: float = MIN_DISTANCE, fractions=ROBUST_DT_FRAC):
     """One row per candidate (a pandas DataFrame): run, generation, evolved fitness, voxels,
-    feet, class, robust distance with its range, whether it walks well by the rule, and the
-    distance at each fraction (``d<fraction>``)."""
+    feet, class, robust distance with its range, whether it walks well, whether every cut
+    bites it, whether it is eligible by the rule (both), and the distance at each fraction
+    (``d<fraction>``)."""
     import pandas as pd
 
     rows = []
@@ -211,6 +244,7 @@ def candidates_table(candidates, min_distance: float = MIN_DISTANCE, fractions=R
                      "robust_distance": c.robust_distance, "distance_min": float(np.min(c.distances)),
                      "distance_max": float(np.max(c.distances)), "one_piece": one_piece,
                      "walks_well": bool(one_piece and c.robust_distance >= min_distance),
+                     "cuts_bite": cuts_bite(c.morphology), "eligible": eligible(c, min_distance),
                      **{f"d{f}": d for f, d in zip(fractions, c.distances)}})
     return pd.DataFrame(rows)
 

@@ -14,9 +14,10 @@ from softregen.targets import Candidate
 
 
 def _legged(legs, height=2):
-    """A 7x7x7 body: a torso slab at z = height on legs (y, x) standing on the floor."""
+    """A 7x7x7 body: a torso three layers thick from z = height, on legs (y, x) standing on the
+    floor (every cut of the 7x7x7 grid then removes part of it and leaves part)."""
     m = np.zeros((7, 7, 7), np.uint8)
-    m[height, 1:6, 1:6] = SOFT
+    m[height:height + 3, 1:6, 1:6] = SOFT
     for y, x in legs:
         m[:height, y, x] = MUSCLE
     return m
@@ -26,7 +27,7 @@ BIPED = _legged([(3, 1), (3, 5)])
 TRIPOD = _legged([(1, 1), (1, 5), (5, 3)])
 MULTIPED = _legged([(1, 1), (1, 3), (1, 5), (5, 1), (5, 3), (5, 5)])
 SLAB = np.zeros((7, 7, 7), np.uint8)
-SLAB[0, 1:6, 1:6] = BONE
+SLAB[0:5, 1:6, 1:6] = BONE
 
 
 def test_hand_made_bodies_have_the_feet_they_were_made_with():
@@ -79,6 +80,25 @@ def test_pick_drops_slow_bodies_and_duplicates_and_fills_a_missing_class():
         targets.pick([_cand(BIPED, 30, 30, 30), _cand(MULTIPED, 28, 27, 29), slow_tripod])
     with pytest.raises(ValueError, match="none of 2 candidates is one piece travelling >= 20"):
         targets.pick([slow_tripod, _cand(two_pieces, 40, 40, 40)])
+    partial = targets.pick([_cand(BIPED, 30, 30, 30), _cand(MULTIPED, 28, 27, 29), slow_tripod], partial=True)
+    assert [cls for cls, _ in partial] == ["biped", "multiped"]
+
+
+def test_a_body_a_cut_misses_or_removes_whole_is_not_a_target():
+    wall = np.zeros((7, 7, 7), np.uint8)  # one voxel thick on the grid's right edge: the left cut misses it
+    wall[:, :, 6] = SOFT
+    low = np.zeros((7, 7, 7), np.uint8)  # three layers high: the bottom cut removes all of it
+    low[0:3, 1:6, 1:6] = SOFT
+    assert not targets.cuts_bite(wall) and not targets.cuts_bite(low)
+    assert targets.cuts_bite(BIPED) and targets.cuts_bite(TRIPOD) and targets.cuts_bite(SLAB)
+    picks = dict(targets.pick([_cand(wall, 60, 60, 60), _cand(low, 50, 50, 50), _cand(BIPED, 30, 30, 30),
+                               _cand(TRIPOD, 25, 25, 25), _cand(MULTIPED, 22, 22, 22)]))
+    assert np.array_equal(picks["biped"].morphology, BIPED)  # not the faster wall or the low slab
+    t = targets.candidates_table([_cand(wall, 60, 60, 60), _cand(BIPED, 30, 30, 30)])
+    assert list(t["walks_well"]) == [True, True] and list(t["cuts_bite"]) == [False, True]
+    assert list(t["eligible"]) == [False, True]
+    with pytest.raises(ValueError, match="every cut bites"):
+        targets.pick([_cand(wall, 60, 60, 60)])
 
 
 def test_candidates_table_says_which_walk_well():
@@ -119,6 +139,25 @@ def test_pick_targets_errors_are_one_line(tmp_path, capsys):
     assert "--per-run" in capsys.readouterr().err
     assert cli.main(["pick-targets", str(tmp_path), "--final", "-2", "--out", str(tmp_path / "t")]) == 2
     assert "--final must be >= 0" in capsys.readouterr().err
+
+
+def test_pick_targets_writes_the_classes_found_and_fails_for_the_rest(tmp_path, capsys, monkeypatch):
+    from softregen import cli
+
+    run, out = tmp_path / "run", tmp_path / "t"
+    run.mkdir()
+    (run / "config.json").write_text("{}")
+    out.mkdir()
+    for suffix in (".json", ".vxa", "_genome.npz"):  # a biped an older rule picked
+        (out / f"biped{suffix}").write_text("old")
+    cands = [_cand(TRIPOD, 25, 25, 26), _cand(MULTIPED, 40, 10, 41)]
+    monkeypatch.setattr(targets, "candidates_from_runs", lambda *a, **k: cands)
+    assert cli.main(["pick-targets", str(run), "--out", str(out), "--candidates", str(out / "c.csv")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("softregen pick-targets: error: no biped:") and "[3, 6] feet" in err and "\n" not in err
+    assert sorted(f.name for f in out.iterdir()) == ["c.csv", "multiped.json", "multiped.vxa", "tripod.json",
+                                                     "tripod.vxa"]
+    assert json.loads((out / "tripod.json").read_text())["feet"] == 3
 
 
 @pytest.mark.slow
