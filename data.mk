@@ -118,8 +118,12 @@ data/sim_fidelity/3d.json: $(wildcard reference/voxelyze/*_calibration.json) $(w
 ROBUST_NETWORKS ?= ff lstm
 ROBUST_SEEDS ?= 0
 EVO_ROBUST := $(foreach n,$(ROBUST_NETWORKS),$(foreach s,$(ROBUST_SEEDS),$(EVO)/robust_3d_$(n)_p100_g300_s$(s)))
+# The runs the targets are picked from (step 2), with their own seeds: see there.
+TARGET_NETWORKS ?= ff
+TARGET_SEEDS ?= 0 1
+EVO_TARGETS := $(foreach n,$(TARGET_NETWORKS),$(foreach s,$(TARGET_SEEDS),$(EVO)/robust_3d_$(n)_p100_g300_s$(s)))
 
-$(addsuffix /best_trajectory.npz,$(EVO_ROBUST)): $(EVO)/robust_%/best_trajectory.npz:
+$(addsuffix /best_trajectory.npz,$(sort $(EVO_ROBUST) $(EVO_TARGETS))): $(EVO)/robust_%/best_trajectory.npz:
 	$(SOFTREGEN) evolve --quiet --dim 3 --network $(word 2,$(subst _, ,$*)) --population 100 \
 	  --generations 300 --seed $(call evo_field,$*,s) --fitness-rescore 0.2 --out $(@D)
 	$(SOFTREGEN) grow $(@D) --out $(@D)/best.vxa --trajectory $@
@@ -133,13 +137,12 @@ $(addsuffix /best_trajectory.npz,$(EVO_ROBUST)): $(EVO)/robust_%/best_trajectory
 #    later steps need their target's record to exist (order-only: picking again does not
 #    restart them; remove a target's run folders to redo them for a new body, which
 #    regen-evolve and train-regen refuse to mix with the old one).
-#    The targets come from the feed-forward run (TARGET_NETWORKS): its candidates already had
-#    walkers of 1, 3 and 4 feet above 20 voxel lengths at generation 123, while the LSTM run's
-#    best was 13.3 at generation 50 with 250 generations (about 3 h here) to go, and the
-#    steps after this one should not wait on it. TARGET_NETWORKS="ff lstm" picks from both
-#    (and so starts the later steps again).
-TARGET_NETWORKS ?= ff
-EVO_TARGETS := $(foreach n,$(TARGET_NETWORKS),$(foreach s,$(ROBUST_SEEDS),$(EVO)/robust_3d_$(n)_p100_g300_s$(s)))
+#    The targets come from feed-forward runs (TARGET_NETWORKS, TARGET_SEEDS): seed 0's
+#    candidates had walkers of 1, 3 and 4 feet above 20 voxel lengths by generation 123, while
+#    the LSTM run's best was 13.3 at generation 50 with 250 generations (about 3 h here) to go,
+#    and the steps after this one should not wait on it. Seed 0 alone gave no biped that every
+#    cut bites (2 eligible of all its 106 distinct bests and last-generation bodies: a tripod
+#    and a multiped; its late walkers are one-voxel-thick walls), so seed 1 adds candidates.
 PAPER_TARGETS := biped tripod multiped
 TARGETS_DIR := data/morphologies
 TARGET_FILES := $(foreach t,$(PAPER_TARGETS),$(TARGETS_DIR)/$(t).json)
