@@ -665,7 +665,8 @@ def pipeline_status():
         complete = _json_or_empty(path / "provenance.json").get("status") == "complete" and len(table) == total
         rows.append(_progress_row("1 evolution", path, len(table), total, "generation", per, complete))
     picked = [s for s in TARGET_SLOTS if (root / "morphologies" / f"{s}.json").exists()]  # 2. the targets
-    rows.append({"step": "2 targets", "run": "morphologies", "state": "complete" if len(picked) == 3 else "not started",
+    state = "complete" if len(picked) == 3 else "partial" if picked else "not started"
+    rows.append({"step": "2 targets", "run": "morphologies", "state": state,
                  "done": len(picked), "of": 3, "unit": "target"})
     for path in sorted(p for p in (root / "regen_evolved").glob("*_*") if p.name.split("_")[0] in TARGET_SLOTS):
         total = int(_json_or_empty(path / "config.json").get("config", {}).get("generations", 0))

@@ -287,7 +287,7 @@ def test_pipeline_status_says_how_far_each_run_got(monkeypatch, tmp_path):
     assert (t.loc["robust_toy", "state"], t.loc["robust_toy", "done"], t.loc["robust_toy", "of"]) == ("unfinished", 1, 3)
     assert t.loc["robust_toy", "hours_left"] >= 0 and t.loc["robust_toy", "s_per_unit"] > 0
     assert (t.loc["robust_done", "state"], t.loc["robust_done", "done"]) == ("complete", 3)
-    assert (t.loc["morphologies", "state"], t.loc["morphologies", "done"]) == ("not started", 1)
+    assert (t.loc["morphologies", "state"], t.loc["morphologies", "done"]) == ("partial", 1)
     # only checkpointed generations count: 3 ran, the checkpoint holds 2
     assert (t.loc["biped_ff", "state"], t.loc["biped_ff", "done"], t.loc["biped_ff", "of"]) == (
         "unfinished", 2, rcfg.generations)
