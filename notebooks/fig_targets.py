@@ -18,6 +18,9 @@
 #   robust distance is the median of the five (3D distance is chaotic: `bench/fitness_chaos.py`);
 # - **walks well**: robust distance at least 20 voxel lengths (the best bodies of Voxelyze's
 #   random reference sets travel about 15), one connected piece;
+# - **every cut bites**: each of the six cuts of the regeneration tables (the outer three layers
+#   of the 7x7x7 grid on one side) removes part of the body and leaves part of it, so that the
+#   damage of Tables 1-3 is damage, and something is left to regrow from;
 # - **shape**: the number of feet, the face-connected patches of the lowest layer (biped 2,
 #   tripod 3, multiped 4 or more).
 #
@@ -78,8 +81,15 @@ if not picked:  # the rule's pick among these candidates, or why it picks none
         cols_pick = []
 else:
     cols_pick = []
-cols = ["run", "generation", "voxels", "feet", "class", "robust_distance", "distance_min", "distance_max", "walks_well"]
-table.sort_values("robust_distance", ascending=False)[cols + cols_pick].round(2)
+if "eligible" not in table:  # a candidates file written before the cut rule: apply it to the table's bodies
+    table["cuts_bite"] = [targets.cuts_bite(m) for m in bodies.values()] if len(bodies) == len(table) else np.nan
+missing = [t for t in paper.PAPER_TARGETS if picked and t not in {p.paper for p in picked}]
+if missing:
+    print(f"not picked yet: {', '.join(missing)} (no eligible body with a number of feet not yet taken; "
+          "data.mk adds candidates from another run)")
+cols = ["run", "generation", "voxels", "feet", "class", "robust_distance", "distance_min", "distance_max",
+        "walks_well", "cuts_bite"]
+table.sort_values("robust_distance", ascending=False)[[c for c in cols if c in table] + cols_pick].round(2)
 
 # %% [markdown]
 # ## The rescored evolution runs
@@ -103,7 +113,8 @@ else:
 # %% [markdown]
 # ## Robust distance against the number of feet
 # Each candidate's median distance over the five time-step fractions, with its range; the
-# dashed line is the rule's 20 voxel lengths.
+# dashed line is the rule's 20 voxel lengths; hollow markers: bodies some cut misses or removes
+# whole (not eligible).
 
 # %%
 fig, ax = plt.subplots(figsize=(6.5, 3.6))
@@ -111,9 +122,14 @@ jitter = np.random.default_rng(0).uniform(-0.15, 0.15, len(table))
 x = table["feet"].to_numpy() + jitter
 y = table["robust_distance"].to_numpy()
 err = np.stack([y - table["distance_min"].to_numpy(), table["distance_max"].to_numpy() - y])
-for run_name in sorted(table["run"].unique()):
+bites = table["cuts_bite"].fillna(True).astype(bool).to_numpy() if "cuts_bite" in table else np.ones(len(table), bool)
+for k, run_name in enumerate(sorted(table["run"].unique())):
     on = (table["run"] == run_name).to_numpy()
-    ax.errorbar(x[on], y[on], yerr=err[:, on], fmt="o", ms=4, capsize=2, lw=0.8, label=run_name)
+    for ok in (True, False):
+        sel = on & (bites == ok)
+        if sel.any():
+            ax.errorbar(x[sel], y[sel], yerr=err[:, sel], fmt="o", ms=4, capsize=2, lw=0.8, color=f"C{k}",
+                        mfc=None if ok else "none", label=run_name + ("" if ok else ": a cut misses or takes all"))
 ax.axhline(targets.MIN_DISTANCE, ls="--", color="0.4", lw=1)
 ax.set_xlabel("feet (patches of the lowest layer)")
 ax.set_ylabel("robust distance (voxel lengths)")
