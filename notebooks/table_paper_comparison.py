@@ -100,6 +100,12 @@ for dim in (2, 3):
         add(topic, "", f"best fitness reached, mean of {NETWORKS[net]} runs", float(curve["mean"].iloc[-1]),
             f"{curve['mean'].iloc[-1]:.3g} [{curve['low'].iloc[-1]:.3g}, {curve['high'].iloc[-1]:.3g}]",
             body=f"{int(curve['runs'].iloc[0])} runs", scale=f"{len(curve)} generations, 95 % CI")
+# The rescored paper-scale 3D runs the regeneration targets come from (paper-evolution), finished or not.
+for run in (paper.load_robust_runs() if SCALE == "cached" else []):
+    done = f"{len(run.generations)} of {run.config.generations} generations"
+    add("evolution-3d", "", f"best fitness reached, rescored ({NETWORKS[run.config.network]})", run.best_fitness,
+        body=run.name, scale=f"{run.config.population} x {run.config.generations}, seed {run.seed}, {done}; "
+                             f"best in generation {run.best_generation}")
 
 # %% [markdown]
 # ## Evolutionary regeneration (section 4.1, Table 1)
