@@ -133,10 +133,11 @@ $(addsuffix /best_trajectory.npz,$(sort $(EVO_ROBUST) $(EVO_TARGETS))): $(EVO)/r
 #    (feet = patches of the lowest layer) of robust distance >= 20 that every cut bites
 #    (softregen.targets). Writes <class>.vxa, <class>_genome.npz (the growth NCA that grew it)
 #    and <class>.json for every class it can fill, and fails for a class it cannot (the
-#    candidates' CSV either way): only that target's runs then wait for more candidates. The
-#    later steps need their target's record to exist (order-only: picking again does not
-#    restart them; remove a target's run folders to redo them for a new body, which
-#    regen-evolve and train-regen refuse to mix with the old one).
+#    candidates' CSV either way): only that target's runs then wait for more candidates. A later
+#    step starts once its own target's record exists (`target_ready`), without making the
+#    pick's prerequisites: a step never starts an evolution run, and picking again does not
+#    restart it (remove a target's run folders to redo them for a new body, which regen-evolve
+#    and train-regen refuse to mix with the old one).
 #    The targets come from feed-forward runs (TARGET_NETWORKS, TARGET_SEEDS): seed 0's
 #    candidates had walkers of 1, 3 and 4 feet above 20 voxel lengths by generation 123, while
 #    the LSTM run's best was 13.3 at generation 50 with 250 generations (about 3 h here) to go,
@@ -145,32 +146,34 @@ $(addsuffix /best_trajectory.npz,$(sort $(EVO_ROBUST) $(EVO_TARGETS))): $(EVO)/r
 #    and a multiped; its late walkers are one-voxel-thick walls), so seed 1 adds candidates.
 PAPER_TARGETS := biped tripod multiped
 TARGETS_DIR := data/morphologies
-TARGET_FILES := $(foreach t,$(PAPER_TARGETS),$(TARGETS_DIR)/$(t).json)
-$(TARGET_FILES): $(TARGETS_DIR)/%.json: $(addsuffix /best_trajectory.npz,$(EVO_TARGETS))
+.PHONY: paper-targets
+paper-targets: $(addsuffix /best_trajectory.npz,$(EVO_TARGETS))
 	$(SOFTREGEN) pick-targets $(EVO_TARGETS) --per-run 10 --final 20 --out $(TARGETS_DIR) \
 	  --candidates $(TARGETS_DIR)/targets_candidates.csv
+# $(call target_ready,<class>): fail with a one-line reason unless the target's record exists
+target_ready = test -f $(TARGETS_DIR)/$(1).json || { echo "no $(1) target yet: make -f data.mk paper-targets (data/MANIFEST.md)" >&2; exit 1; }
 
 # 3. Table 1, Fig. 5: regen-evolve at the paper's scale (population 1000, 1000 generations, left
 #    cut) on each target, with both network types the paper compared. The damaged start is the
 #    target's own growth with the left side emptied (alpha 0 there, growth's alphas elsewhere), as
 #    the paper describes (--grown-by).
 REGEN_EVO_PAPER := $(foreach t,$(PAPER_TARGETS),$(foreach n,ff lstm,$(REGEN_EVO)/$(t)_$(n)))
-.SECONDEXPANSION:
-$(addsuffix /locomotion.json,$(REGEN_EVO_PAPER)): $(REGEN_EVO)/%/locomotion.json: | $$(TARGETS_DIR)/$$(firstword $$(subst _, ,$$*)).json
+$(addsuffix /locomotion.json,$(REGEN_EVO_PAPER)): $(REGEN_EVO)/%/locomotion.json:
+	@$(call target_ready,$(firstword $(subst _, ,$*)))
 	$(SOFTREGEN) regen-evolve $(TARGETS_DIR)/$(firstword $(subst _, ,$*)).vxa --network $(lastword $(subst _, ,$*)) \
 	  --grown-by $(TARGETS_DIR)/$(firstword $(subst _, ,$*))_genome.npz \
 	  --population 1000 --generations 1000 --damage left --seed 0 --quiet --locomotion --out $(@D)
 
 # 4. Tables 2-3, Figs. 6-8: train-regen with its defaults on each target, then
 #    regrow --damage all --locomotion ($(REGEN)/%/eval.json above).
-$(addprefix $(REGEN)/,$(addsuffix /model.pt,$(PAPER_TARGETS))): $(REGEN)/%/model.pt: | $(TARGETS_DIR)/%.json
+$(addprefix $(REGEN)/,$(addsuffix /model.pt,$(PAPER_TARGETS))): $(REGEN)/%/model.pt:
+	@$(call target_ready,$*)
 	$(REGEN_TRAIN) $(TARGETS_DIR)/$*.vxa --seed 0 --out $(@D)
 
-.PHONY: paper-evolution paper-targets paper-regen-evolve paper-regen paper-pipeline paper-status
+.PHONY: paper-evolution paper-regen-evolve paper-regen paper-pipeline paper-status
 paper-status:  # where each run stands, with the hours left at its rate so far
 	@$(PY) -c "from softregen import paper; print(paper.pipeline_status().to_string(index=False))"
 paper-evolution: $(addsuffix /best_trajectory.npz,$(EVO_ROBUST))
-paper-targets: $(TARGET_FILES)
 paper-regen-evolve: $(addsuffix /locomotion.json,$(REGEN_EVO_PAPER))
 paper-regen: $(addprefix $(REGEN)/,$(addsuffix /eval.json,$(PAPER_TARGETS)))
 paper-pipeline: paper-regen-evolve paper-regen
