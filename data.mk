@@ -135,9 +135,11 @@ $(addsuffix /best_trajectory.npz,$(sort $(EVO_ROBUST) $(EVO_TARGETS))): $(EVO)/r
 #    and <class>.json for every class it can fill, and fails for a class it cannot (the
 #    candidates' CSV either way): only that target's runs then wait for more candidates. A later
 #    step starts once its own target's record exists (`target_ready`), without making the
-#    pick's prerequisites: a step never starts an evolution run, and picking again does not
-#    restart it (remove a target's run folders to redo them for a new body, which regen-evolve
-#    and train-regen refuse to mix with the old one).
+#    pick's prerequisites: a step never starts an evolution run. Picking again keeps the
+#    targets already picked (--keep, softregen.targets rule 6) and fills only the missing
+#    classes, so a target's runs stay valid when a later seed adds candidates (to re-pick one,
+#    remove its record and its run folders, which regen-evolve and train-regen would refuse to
+#    mix with the new body).
 #    The targets come from feed-forward runs (TARGET_NETWORKS, TARGET_SEEDS): seed 0's
 #    candidates had walkers of 1, 3 and 4 feet above 20 voxel lengths by generation 123, while
 #    the LSTM run's best was 13.3 at generation 50 with 250 generations (about 3 h here) to go,
@@ -148,7 +150,7 @@ PAPER_TARGETS := biped tripod multiped
 TARGETS_DIR := data/morphologies
 .PHONY: paper-targets
 paper-targets: $(addsuffix /best_trajectory.npz,$(EVO_TARGETS))
-	$(SOFTREGEN) pick-targets $(EVO_TARGETS) --per-run 10 --final 20 --out $(TARGETS_DIR) \
+	$(SOFTREGEN) pick-targets $(EVO_TARGETS) --per-run 10 --final 20 --out $(TARGETS_DIR) --keep \
 	  --candidates $(TARGETS_DIR)/targets_candidates.csv
 # $(call target_ready,<class>): fail with a one-line reason unless the target's record exists
 target_ready = test -f $(TARGETS_DIR)/$(1).json || { echo "no $(1) target yet: make -f data.mk paper-targets (data/MANIFEST.md)" >&2; exit 1; }

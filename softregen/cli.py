@@ -770,6 +770,10 @@ def _add_pick_targets(sub):
     p.add_argument("--min-distance", type=float, default=None,
                    help="robust distance a target needs, voxel lengths (default softregen.targets.MIN_DISTANCE)")
     p.add_argument("--candidates", metavar="CSV", default=None, help="also write every candidate's distances here")
+    p.add_argument("--keep", action="store_true",
+                   help="a class that already has a target in DIR (DIR/<class>.json) keeps it, and only the other "
+                        "classes are picked, among bodies with other numbers of feet (softregen.targets rule 6): "
+                        "runs made on a target stay valid when more candidates come")
     p.set_defaults(func=_cmd_pick_targets)
 
 
@@ -791,10 +795,20 @@ def _cmd_pick_targets(args):
     if args.candidates:  # written before the pick, so that a failed pick can be looked into
         Path(args.candidates).parent.mkdir(parents=True, exist_ok=True)
         targets.candidates_table(cands, min_d).to_csv(args.candidates, index=False)
-    picks = targets.pick(cands, min_d, partial=True)
+    kept = {}
+    if args.keep:
+        for cls in targets.CLASSES:
+            record = Path(args.out) / f"{cls}.json"
+            if record.exists():
+                try:
+                    kept[cls] = int(json.loads(record.read_text())["feet"])
+                except (ValueError, KeyError, TypeError) as e:
+                    raise UserError(f"{record}: not a target record with its number of feet ({e})") from None
+                print(f"{args.out}/{cls}.vxa: kept ({kept[cls]} feet)")
+    picks = targets.pick(cands, min_d, partial=True, kept=kept)
     # The classes found are written (their runs can start); an older record of a class not
-    # found is removed, so that no target outlives the rule that no longer picks it.
-    found = {cls for cls, _ in picks}
+    # found (nor kept) is removed, so that no target outlives the rule that no longer picks it.
+    found = {cls for cls, _ in picks} | set(kept)
     for cls in targets.CLASSES:
         if cls not in found:
             for suffix in (".json", ".vxa", "_genome.npz"):
@@ -805,7 +819,7 @@ def _cmd_pick_targets(args):
         print(f"{args.out}/{cls}.vxa: {c.run} generation {c.generation}, {c.feet} feet, "
               f"{morphology.num_voxels(c.morphology)} voxels, robust distance {c.robust_distance:.2f} "
               f"({min(c.distances):.2f}-{max(c.distances):.2f})")
-    if len(picks) < len(targets.CLASSES):
+    if len(found) < len(targets.CLASSES):
         lost = [cls for cls in targets.CLASSES if cls not in found]
         raise UserError(f"no {' or '.join(lost)}: {targets.missing(cands, min_d)}"
                         + (f" (every candidate's distances: {args.candidates})" if args.candidates else "")
@@ -839,10 +853,10 @@ def main(argv=None) -> int:
         parser.print_help()
         return 2
     from .morphology import MorphologyError
-    from .sim import ArchUnavailable
+    from .sim import ArchUnavailable, SettingError
 
     try:
         return int(args.func(args) or 0)
-    except (UserError, MorphologyError, FileNotFoundError, ArchUnavailable) as e:
+    except (UserError, MorphologyError, FileNotFoundError, ArchUnavailable, SettingError) as e:
         print(f"softregen {args.command}: error: {e}", file=sys.stderr)
         return 2

@@ -28,6 +28,9 @@ picked from evolution runs by a written rule:
    number of feet is not yet among the picks, so the three still differ in shape (its record
    names the class it has). Fewer than three different numbers of feet is an error, and
    ``pick(..., partial=True)`` returns the classes found (``missing`` says why the others are not).
+6. **Kept targets.** ``pick(..., kept={class: feet})`` leaves classes that already have a
+   target alone (their regeneration runs stay valid when a later run adds candidates) and
+   counts their numbers of feet as taken: only the other classes are picked.
 
 Identical bodies (a run's best often stays the same for many generations) count once, at
 the first generation that had them.
@@ -117,27 +120,33 @@ def eligible(c: Candidate, min_distance: float = MIN_DISTANCE) -> bool:
             and cuts_bite(c.morphology))
 
 
-def pick(candidates, min_distance: float = MIN_DISTANCE, *, partial: bool = False) -> list[tuple[str, Candidate]]:
+def pick(candidates, min_distance: float = MIN_DISTANCE, *, partial: bool = False,
+         kept: dict[str, int] | None = None) -> list[tuple[str, Candidate]]:
     """The three targets by the module's rule: ``[(class, candidate)]`` for biped, tripod, multiped.
 
     ``partial``: return the classes that could be filled (in that order) instead of raising
-    when fewer than three can."""
+    when fewer than three can. ``kept``: classes that already have a target, with its number
+    of feet (rule 6); they are not picked again, and nothing else picked has their feet."""
+    kept = dict(kept or {})
+    unknown = set(kept) - set(CLASSES)
+    if unknown:
+        raise ValueError(f"kept names {sorted(unknown)}, not one of {CLASSES}")
     cands = _distinct(candidates)
-    ok = [c for c in cands if eligible(c, min_distance)]
+    ok = [c for c in cands if eligible(c, min_distance) and c.feet not in kept.values()]
     order = sorted(range(len(ok)), key=lambda i: (-ok[i].robust_distance, ok[i].spread, i))
     ranked = [ok[i] for i in order]
     picks: dict[str, Candidate] = {}
     for cls in CLASSES:
         best = next((c for c in ranked if shape_class(c.feet) == cls), None)
-        if best is not None:
+        if best is not None and cls not in kept:
             picks[cls] = best
     for cls in CLASSES:  # fill a missing class with another number of feet
-        if cls not in picks:
+        if cls not in picks and cls not in kept:
             taken = {c.feet for c in picks.values()}
             best = next((c for c in ranked if c.feet not in taken), None)
             if best is not None:
                 picks[cls] = best
-    if len(picks) < len(CLASSES) and not partial:
+    if len(picks) + len(kept) < len(CLASSES) and not partial:
         raise ValueError(missing(candidates, min_distance))
     return [(cls, picks[cls]) for cls in CLASSES if cls in picks]
 

@@ -82,3 +82,45 @@ def test_asking_for_a_gpu_that_is_not_there_is_one_clear_error(robot_files):
         "softregen simulate: error: SOFTREGEN_ARCH=cuda: taichi found no usable GPU on this machine (it would run "
         "on the CPU instead); unset SOFTREGEN_ARCH to use the CPU")
     assert "Traceback" not in p.stderr
+
+
+def test_a_bad_compile_setting_is_one_clear_error(robot_files):
+    import os
+    import subprocess
+    import sys
+
+    a, _ = robot_files
+    env = {**os.environ, "SOFTREGEN_COMPILE": "quick"}
+    p = subprocess.run([sys.executable, "-m", "softregen", "simulate", str(a), "--sim-time", "0.01", "--quiet"],
+                       capture_output=True, text=True, env=env, timeout=300)
+    assert p.returncode == 2 and p.stdout == "" and "Traceback" not in p.stderr
+    assert p.stderr.strip().splitlines()[-1] == (
+        "softregen simulate: error: SOFTREGEN_COMPILE='quick'; use one of ('fast', 'full')")
+
+
+def test_both_compile_modes_give_the_same_bits(tmp_path):
+    """SOFTREGEN_COMPILE=full (taichi's advanced_optimization on) and the default fast compile
+    run the same physics: every distance and step count equal, in both precisions."""
+    import os
+    import subprocess
+    import sys
+
+    script = (
+        "import sys, json, numpy as np\n"
+        "from softregen.sim import SimConfig, simulate\n"
+        "from softregen.materials import SOFT, MUSCLE, MUSCLE_COUNTER, BONE\n"
+        "rng = np.random.default_rng(3)\n"
+        "ms = [rng.choice([0, SOFT, BONE, MUSCLE, MUSCLE_COUNTER], size=(4, 4, 4)).astype(np.uint8) for _ in range(6)]\n"
+        "out = {}\n"
+        "for prec in ('f64', 'f32'):\n"
+        "    r = simulate(ms, SimConfig.paper_3d(sim_time=0.06, settle_time=0.02, precision=prec))\n"
+        "    out[prec] = [r.distance.tolist(), r.steps.tolist()]\n"
+        "print(json.dumps(out))\n")
+    got = {}
+    for mode in ("fast", "full"):
+        env = {**os.environ, "SOFTREGEN_COMPILE": mode, "TI_OFFLINE_CACHE_FILE_PATH": str(tmp_path / mode)}
+        p = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=600)
+        assert p.returncode == 0, p.stderr[-2000:]
+        got[mode] = json.loads(p.stdout.strip().splitlines()[-1])
+    assert got["fast"] == got["full"]
+    assert any(d > 0 for d in got["fast"]["f64"][0])  # the bodies moved

@@ -160,6 +160,46 @@ def test_pick_targets_writes_the_classes_found_and_fails_for_the_rest(tmp_path, 
     assert json.loads((out / "tripod.json").read_text())["feet"] == 3
 
 
+def test_kept_targets_stay_and_their_feet_are_taken():
+    better_tripod = _legged([(1, 1), (1, 4), (5, 2)])
+    c = [_cand(BIPED, 30, 30, 30), _cand(better_tripod, 50, 50, 50), _cand(MULTIPED, 28, 27, 29)]
+    assert dict(targets.pick(c))["tripod"].robust_distance == 50
+    picks = targets.pick(c, kept={"tripod": 3, "multiped": 6})  # a better tripod comes too late
+    assert [(cls, p.feet) for cls, p in picks] == [("biped", 2)]
+    # a kept biped's two feet are taken: a faster two-footed body cannot fill the tripod's place
+    picks = dict(targets.pick([_cand(_legged([(2, 1), (2, 5)]), 60, 60, 60), _cand(MULTIPED, 28, 27, 29)],
+                              kept={"biped": 2}, partial=True))
+    assert list(picks) == ["multiped"] and picks["multiped"].feet == 6
+    with pytest.raises(ValueError, match="three different numbers of feet"):
+        targets.pick([_cand(BIPED, 30, 30, 30)], kept={"tripod": 3})
+    with pytest.raises(ValueError, match="not one of"):
+        targets.pick(c, kept={"quadruped": 4})
+
+
+def test_pick_targets_keep_leaves_existing_targets_and_fills_the_rest(tmp_path, capsys, monkeypatch):
+    from softregen import cli
+
+    run, out = tmp_path / "run", tmp_path / "t"
+    run.mkdir()
+    (run / "config.json").write_text("{}")
+    monkeypatch.setattr(targets, "candidates_from_runs", lambda *a, **k: [_cand(TRIPOD, 25, 25, 26),
+                                                                          _cand(MULTIPED, 40, 10, 41)])
+    assert cli.main(["pick-targets", str(run), "--out", str(out)]) == 2  # no biped yet
+    kept = {f: (out / f).read_bytes() for f in ("tripod.json", "tripod.vxa", "multiped.json", "multiped.vxa")}
+    better_tripod = _legged([(1, 1), (1, 4), (5, 2)])
+    monkeypatch.setattr(targets, "candidates_from_runs", lambda *a, **k: [
+        _cand(BIPED, 30, 30, 30, gen=4), _cand(better_tripod, 50, 50, 50), _cand(MULTIPED, 40, 10, 41)])
+    capsys.readouterr()
+    assert cli.main(["pick-targets", str(run), "--out", str(out), "--keep"]) == 0
+    printed = capsys.readouterr().out
+    assert "tripod.vxa: kept (3 feet)" in printed and "biped.vxa: r generation 4, 2 feet" in printed
+    assert all((out / f).read_bytes() == b for f, b in kept.items())  # the tripod is not replaced
+    assert json.loads((out / "biped.json").read_text())["feet"] == 2
+    (out / "biped.json").write_text("{}")  # a damaged record is an error that names it
+    assert cli.main(["pick-targets", str(run), "--out", str(out), "--keep"]) == 2
+    assert "biped.json: not a target record" in capsys.readouterr().err
+
+
 @pytest.mark.slow
 def test_candidates_are_a_runs_distinct_best_bodies_with_their_distances(tmp_path):
     pytest.importorskip("taichi")

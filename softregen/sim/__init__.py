@@ -24,7 +24,7 @@ links in SIMD packets, then voxels, then per-robot bookkeeping), ``api`` (``simu
 ``SimResult``), ``reference`` (Voxelyze's results and the fidelity figures).
 """
 
-from .api import ArchUnavailable, SimResult, init_taichi, simulate
+from .api import ArchUnavailable, SettingError, SimResult, init_taichi, simulate
 from .config import SimConfig
 
-__all__ = ["ArchUnavailable", "SimConfig", "SimResult", "simulate", "init_taichi"]
+__all__ = ["ArchUnavailable", "SettingError", "SimConfig", "SimResult", "simulate", "init_taichi"]

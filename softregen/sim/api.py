@@ -16,6 +16,7 @@ from .config import SimConfig
 from .layout import PRECISIONS, pack
 
 _STATE = {"arch": None}
+COMPILE_MODES = ("fast", "full")  # SOFTREGEN_COMPILE: taichi's advanced_optimization off (fast) or on
 _ENGINES: dict = {}  # (precision, capacity bucket) -> Engine (its kernels compile once)
 
 
@@ -47,23 +48,39 @@ class ArchUnavailable(RuntimeError):
     """SOFTREGEN_ARCH asks for a GPU that taichi cannot use here."""
 
 
+class SettingError(ValueError):
+    """SOFTREGEN_ARCH or SOFTREGEN_COMPILE holds a value that is not one of its choices."""
+
+
 def init_taichi(arch: str | None = None) -> str:
     """Initialise taichi once per process: ``cpu`` unless ``arch`` or ``SOFTREGEN_ARCH`` says
-    ``cuda`` (or ``gpu``). Later calls return the arch in use and change nothing."""
+    ``cuda`` (or ``gpu``). Later calls return the arch in use and change nothing.
+
+    ``SOFTREGEN_COMPILE``: ``fast`` (the default) compiles without taichi's advanced_optimization
+    passes, ``full`` with them (the compile before they were turned off, kept to measure it);
+    both give bit-identical results at the same speed."""
     if _STATE["arch"] is not None:
         return _STATE["arch"]
     want = (arch or os.environ.get("SOFTREGEN_ARCH") or "cpu").lower()
     if want not in ("cpu", "cuda", "gpu"):
-        raise ValueError(f"SOFTREGEN_ARCH={want!r}; use cpu, cuda or gpu")
+        raise SettingError(f"SOFTREGEN_ARCH={want!r}; use cpu, cuda or gpu")
     # taichi prints a banner on import and on init: keep stdout clean for --json output (and
     # no print buffer, which would wrap every kernel call when stdout is redirected)
     os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "false")
     os.environ.setdefault("TI_ENABLE_PYBUF", "0")
     import taichi as ti
 
+    compile_mode = os.environ.get("SOFTREGEN_COMPILE", "fast").lower()
+    if compile_mode not in COMPILE_MODES:
+        raise SettingError(f"SOFTREGEN_COMPILE={compile_mode!r}; use one of {COMPILE_MODES}")
     with contextlib.redirect_stdout(io.StringIO()):
-        # fast_math stays off: the kernels test for NaN and rely on IEEE comparisons
+        # fast_math stays off: the kernels test for NaN and rely on IEEE comparisons.
+        # advanced_optimization (taichi's own IR optimisations before LLVM's) is off unless
+        # SOFTREGEN_COMPILE=full: it triples the cold compile of Engine.run and, LLVM
+        # optimising the same code afterwards, changes neither the speed nor a bit of the
+        # results (bench/sim_compile.py measures both)
         ti.init(arch=getattr(ti, want), default_fp=ti.f64, default_ip=ti.i32, fast_math=False,
+                advanced_optimization=compile_mode == "full",
                 offline_cache=True, log_level=ti.ERROR if want != "cpu" else ti.WARN, random_seed=0)
     got = ti.lang.impl.current_cfg().arch
     if want != "cpu" and got in (ti.x64, ti.arm64):  # taichi falls back to the CPU without a GPU

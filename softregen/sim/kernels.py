@@ -192,6 +192,11 @@ class Engine:
         with default_fp(self.fp):
             self._reset_state()
 
+    def load_arrays(self, *arrays):
+        """Every field ``load`` fills, from numpy arrays already padded to the capacities."""
+        with default_fp(self.fp):
+            self._load(*(np.ascontiguousarray(a) for a in arrays))
+
     def step(self):
         """One step of every active robot, parallel over links, then voxels, then robots (for
         wide devices: a GPU runs thousands of links at once)."""
@@ -202,6 +207,46 @@ class Engine:
         """Up to n_steps steps of every active robot, one robot per thread (for CPUs); see _run."""
         with default_fp(self.fp):
             self._run(n_steps)
+
+    # ------------------------------------------------------------------------------------------
+    @ti.kernel
+    def _load(self, counts: ti.types.ndarray(), params: ti.types.ndarray(), mat: ti.types.ndarray(),
+              pair: ti.types.ndarray(), r_f: ti.types.ndarray(), r_i: ti.types.ndarray(), v_i: ti.types.ndarray(),
+              nearby: ti.types.ndarray(), pose: ti.types.ndarray(), surf: ti.types.ndarray(),
+              l_i: ti.types.ndarray(), axis: ti.types.ndarray(), con: ti.types.ndarray()):
+        W = ti.static(self.W)
+        for c in range(4):
+            self.n[c] = counts[c]
+        for c in range(N_PARAMS):
+            self.params[c] = params[c]
+            if ti.static(self.precision != "f64"):
+                self.fparams[c] = ti.cast(params[c], self.fp)
+        for m, c in ti.ndrange(5, 13):
+            self.mat[m, c] = mat[m, c]
+        for m, c in ti.ndrange(25, 18):
+            self.pair[m, c] = pair[m, c]
+        for r in range(self.cap_robots):
+            self.r_dt[r], self.r_inv_dt[r] = r_f[r, 0], r_f[r, 1]
+            self.r_vstart[r], self.r_vcount[r] = r_i[r, 0], r_i[r, 1]
+            self.r_sstart[r], self.r_scount[r] = r_i[r, 2], r_i[r, 3]
+            self.r_pstart[r], self.r_pcount[r] = r_i[r, 4], r_i[r, 5]
+            self.r_order[r] = r_i[r, 6]
+        for i in range(self.cap_voxels):
+            self.v_robot[i], self.v_mat[i] = v_i[i, 0], v_i[i, 1]
+            self.v_cell[i] = ti.Vector([v_i[i, 2 + c] for c in ti.static(range(3))], dt=ti.i32)
+            self.v_slot[i] = ti.Vector([v_i[i, 5 + c] for c in ti.static(range(6))], dt=ti.i32)
+            self.v_surface[i], self.v_fixed[i] = v_i[i, 11], v_i[i, 12]
+            self.v_nearby[i] = nearby[i]
+            for p in ti.static(range(2)):
+                self.pose[p, i] = ti.Vector([pose[p, i, c] for c in ti.static(range(8))], dt=self.fp)
+        for i in range(self.cap_surface):
+            self.surf_list[i] = surf[i]
+        for l in range(self.cap_links):
+            self.l_robot[l], self.l_a[l], self.l_b[l] = l_i[l, 0], l_i[l, 1], l_i[l, 2]
+        for k in range(self.cap_links // W):
+            self.p_axis[k] = axis[k]
+            for c in ti.static(range(10)):
+                self.l_con[k, c] = ti.Vector([con[k, c, j] for j in ti.static(range(W))], dt=self.fp)
 
     # ------------------------------------------------------------------------------------------
     @ti.kernel
@@ -714,54 +759,44 @@ def _padded(a, n, dtype, fill=0):
 
 
 def load(engine: Engine, batch, config) -> None:
-    """Copy a packed batch and a config into the engine's fields and reset the state."""
+    """Copy a packed batch and a config into the engine's fields and reset the state.
+
+    Everything goes in through one kernel, ``Engine._load``: a ``from_numpy`` per field would
+    compile a copy kernel per field on an engine's first call (2 s of a cold first call).
+    """
     LANES = engine.W
     real = np.float64 if engine.precision == "f64" else np.float32  # the engine's float
     mat, pair = _tables(config)
-    engine.mat.from_numpy(mat.astype(real))
-    engine.pair.from_numpy(pair.astype(real))
-    engine.params.from_numpy(_params(config))
-    if engine.fparams is not engine.params:
-        engine.fparams.from_numpy(_params(config).astype(real))
     R, N, B, S = engine.cap_robots, engine.cap_voxels, engine.cap_links, engine.cap_surface
     i32 = np.int32
-    engine.n.from_numpy(np.array([batch.n_robots, batch.n_voxels, batch.n_links, len(batch.surf_list)], np.int32))
-    engine.r_dt.from_numpy(_padded(batch.dt, R, np.float64))
+    counts = np.array([batch.n_robots, batch.n_voxels, batch.n_links, len(batch.surf_list)], i32)
     with np.errstate(divide="ignore"):
         inv = np.where(batch.dt > 0, 1.0 / np.where(batch.dt > 0, batch.dt, 1.0), 0.0)
-    engine.r_inv_dt.from_numpy(_padded(inv, R, np.float64))
-    engine.r_vstart.from_numpy(_padded(batch.vox_start, R, i32))
-    engine.r_vcount.from_numpy(_padded(batch.vox_count, R, i32))
-    engine.r_sstart.from_numpy(_padded(batch.surf_start, R, i32))
-    engine.r_scount.from_numpy(_padded(batch.surf_count, R, i32))
-    engine.v_robot.from_numpy(_padded(batch.robot, N, i32))
-    engine.v_mat.from_numpy(_padded(batch.material, N, i32))
-    engine.v_cell.from_numpy(_padded(batch.cell, N, i32))
+    work = batch.vox_count / np.where(batch.dt > 0, batch.dt, np.inf)  # voxel-steps per simulated second
+    order = np.argsort(-work, kind="stable").astype(i32)  # robots by decreasing work (run)
+    r_f = np.stack([_padded(batch.dt, R, np.float64), _padded(inv, R, np.float64)], 1)
+    r_i = np.stack([_padded(a, R, i32) for a in (batch.vox_start, batch.vox_count, batch.surf_start,
+                                                 batch.surf_count, batch.packet_start, batch.packet_count,
+                                                 order)], 1)
     zero = batch.n_links  # a missing link reads the packet past the last one, kept at zero
-    engine.v_slot.from_numpy(_padded(np.where(batch.link_slot >= 0, batch.link_slot, zero), N, i32))
-    engine.v_surface.from_numpy(_padded(batch.surface, N, i32))
-    engine.v_fixed.from_numpy(_padded(batch.fixed, N, i32))
-    engine.v_nearby.from_numpy(_padded(batch.nearby, N, np.uint64))
-    pose = np.zeros((2, N, 8))
+    slot = np.where(batch.link_slot >= 0, batch.link_slot, zero)
+    v_i = np.concatenate([_padded(np.asarray(a, i32).reshape(batch.n_voxels, -1), N, i32)
+                          for a in (batch.robot, batch.material, batch.cell, slot, batch.surface, batch.fixed)], 1)
+    pose = np.zeros((2, N, 8), real)
     pose[:, : batch.n_voxels, :3] = batch.position
     pose[:, : batch.n_voxels, 3] = 1.0
     pose[:, : batch.n_voxels, 7] = config.voxel_size
-    engine.pose.from_numpy(pose.astype(real))
-    engine.surf_list.from_numpy(_padded(batch.surf_list, S, i32))
-    engine.l_robot.from_numpy(_padded(batch.link_robot, B, i32, fill=-1))
     # a padding link joins its robot's first voxel to itself (harmless values, data in cache)
     first = batch.vox_start[np.repeat(batch.packet_robot, LANES)] if batch.n_links else np.zeros(0, i32)
-    engine.l_a.from_numpy(_padded(np.where(batch.link_a >= 0, batch.link_a, first), B, i32))
-    engine.l_b.from_numpy(_padded(np.where(batch.link_b >= 0, batch.link_b, first), B, i32))
-    engine.p_axis.from_numpy(_padded(batch.link_axis[::LANES], B // LANES, i32))
-    engine.r_pstart.from_numpy(_padded(batch.packet_start, R, i32))
-    engine.r_pcount.from_numpy(_padded(batch.packet_count, R, i32))
-    work = batch.vox_count / np.where(batch.dt > 0, batch.dt, np.inf)  # voxel-steps per simulated second
-    engine.r_order.from_numpy(_padded(np.argsort(-work, kind="stable").astype(i32), R, i32))
-    con = np.zeros((B // LANES, 10, LANES))
+    l_i = np.stack([_padded(batch.link_robot, B, i32, fill=-1),
+                    _padded(np.where(batch.link_a >= 0, batch.link_a, first), B, i32),
+                    _padded(np.where(batch.link_b >= 0, batch.link_b, first), B, i32)], 1)
+    con = np.zeros((B // LANES, 10, LANES), real)
     per_link = pair[batch.link_pair, :10]  # padding links read pair 0, all zeros
     con[: batch.n_links // LANES] = per_link.reshape(-1, LANES, 10).transpose(0, 2, 1)
-    engine.l_con.from_numpy(con.astype(real))
+    engine.load_arrays(counts, _params(config), mat.astype(real), pair.astype(real), r_f, r_i, v_i,
+                       _padded(batch.nearby, N, np.uint64), pose, _padded(batch.surf_list, S, i32), l_i,
+                       _padded(batch.link_axis[::LANES], B // LANES, i32), con)
     engine.reset_state()
     if any(config.initial_velocity):
         mass = _tables(config)[0][:, 6]
