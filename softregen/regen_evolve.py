@@ -169,6 +169,15 @@ def _npz(compress: bool = True, **arrays) -> bytes:
     return buf.getvalue()
 
 
+def _close(a, b, atol: float = 1e-5) -> bool:
+    """Two nested lists of alphas with the same shape and values within ``atol``."""
+    try:
+        a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    except (TypeError, ValueError):
+        return False
+    return a.shape == b.shape and bool(np.allclose(a, b, rtol=0.0, atol=atol))
+
+
 def _checkpointed_generation(out: Path) -> int:
     if not (out / "checkpoint.npz").exists():
         return 0
@@ -219,15 +228,19 @@ def run(config: RegenEvolutionConfig, task: RegenTask, seed: int, out, *, progre
         # population depends only on the seed and earlier fitness, so a run cut short or
         # extended from a checkpoint ends exactly as one started with that count.
         new = json.loads(json.dumps(header))
-        same = {k: old.get(k) for k in header} == new
-        resized = ({**old["config"], "generations": None} == {**new["config"], "generations": None}
-                   and {k: old.get(k) for k in header if k != "config"} == {k: v for k, v in new.items() if k != "config"}
+        # The start's alphas come from a float32 growth: another machine (a later session's)
+        # rounds a few of them differently in the last place, which is the same start.
+        alpha_same = _close(old.get("start_alpha"), new["start_alpha"])
+        rest = [k for k in header if k not in ("config", "start_alpha")]
+        same_task = alpha_same and {k: old.get(k) for k in rest} == {k: new[k] for k in rest}
+        same = same_task and old.get("config") == new["config"]
+        resized = (same_task and {**old["config"], "generations": None} == {**new["config"], "generations": None}
                    and prov.get("status") != "complete"
                    and _checkpointed_generation(out) <= config.generations)
         if not (same or resized):
             raise ValueError(f"{out} holds a different regeneration run; use another --out folder")
-        if not same:
-            provenance.atomic_write_json(out / "config.json", header)
+        if old.get("config") != new["config"]:
+            provenance.atomic_write_json(out / "config.json", {**header, "start_alpha": old["start_alpha"]})
     else:
         provenance.atomic_write_json(out / "config.json", header)
     if prov.get("status") == "complete":

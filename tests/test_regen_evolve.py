@@ -100,6 +100,27 @@ def test_a_folder_holding_another_run_is_refused(body, tmp_path):
         regen_evolve.run(cfg, task, 2, tmp_path, progress=False)
 
 
+def test_a_start_rounded_differently_in_the_last_place_is_the_same_run(body, tmp_path):
+    """Another machine's float32 growth moves a few start alphas by ~1e-6: the run resumes
+    (config.json keeps the first machine's start); a start that really differs is refused."""
+    import dataclasses
+
+    cfg = regen_evolve.RegenEvolutionConfig.tiny(generations=3)
+    task = regen_evolve.start_from_body(body, "left")
+    alpha = task.start_alpha.astype(np.float64)
+    alpha[task.start_types > 0] = 0.7
+    task = dataclasses.replace(task, start_alpha=alpha.astype(np.float32))
+    regen_evolve.run(cfg, task, 1, tmp_path, progress=False, stop_after=1)
+    stored = json.loads((tmp_path / "config.json").read_text())["start_alpha"]
+    moved = dataclasses.replace(task, start_alpha=(alpha - 0.1 * (task.start_types > 0)).astype(np.float32))
+    with pytest.raises(ValueError, match="different regeneration run"):
+        regen_evolve.run(cfg, moved, 1, tmp_path, progress=False)
+    nudged = dataclasses.replace(task, start_alpha=(alpha + 2e-6 * (task.start_types > 0)).astype(np.float32))
+    regen_evolve.run(cfg, nudged, 1, tmp_path, progress=False)
+    assert json.loads((tmp_path / "config.json").read_text())["start_alpha"] == stored
+    assert len(regen_evolve.load_result(tmp_path)["generations"]) == 3
+
+
 def test_unknown_damage_is_rejected():
     with pytest.raises(ValueError, match="unknown damage"):
         regen_evolve.RegenEvolutionConfig(damage="middle")
