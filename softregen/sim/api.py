@@ -99,8 +99,8 @@ def _engine(batch, precision: str = "f64"):
     not 16 times larger: loading copies an engine's whole fields), else a new one.
 
     New capacities are powers of two in robots and voxels only (links and surface voxels are
-    bounded by the voxels). Each new engine compiles the kernels once per process (about 2 s
-    from the offline cache, 20-60 s cold), so an evolution run, whose batches wander across a
+    bounded by the voxels). Each new engine compiles the kernels once per process (about 1 s
+    from the offline cache, 3-4 s cold: bench/sim_compile.py), so an evolution run, whose batches wander across a
     few sizes, builds each size once and runs smaller batches on a larger engine already
     built. Which engine runs a batch does not change its numbers.
     """
