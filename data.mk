@@ -1,6 +1,12 @@
 # Recipes that recompute the cached results in data/ (slow). Run with `make data`, or one
 # result with `make -f data.mk data/<path>`. data/MANIFEST.md lists each result with its scale
 # and wall time. Add a target per result and list it in DATA_TARGETS.
+#
+# Two long runs side by side (`make -f data.mk -j2 ...`) should take one core each:
+#   SOFTREGEN_THREADS=1 OMP_NUM_THREADS=1 make -f data.mk -j2 paper-pipeline
+# (the simulator's and torch's threads; results do not depend on them). With both on every
+# core, torch's spinning threads and the simulator's slowed each other several-fold (a
+# generation of the ff robust run took 53.5 s beside a regen-evolve run, 13.1 s alone).
 
 VENV := .venv
 SOFTREGEN := $(VENV)/bin/softregen

@@ -98,9 +98,25 @@ def test_a_bad_compile_setting_is_one_clear_error(robot_files):
         "softregen simulate: error: SOFTREGEN_COMPILE='quick'; use one of ('fast', 'full')")
 
 
-def test_both_compile_modes_give_the_same_bits(tmp_path):
-    """SOFTREGEN_COMPILE=full (taichi's advanced_optimization on) and the default fast compile
-    run the same physics: every distance and step count equal, in both precisions."""
+@pytest.mark.parametrize("setting", ["SOFTREGEN_THREADS=0", "SOFTREGEN_THREADS=two"])
+def test_a_bad_thread_count_is_one_clear_error(robot_files, setting):
+    import os
+    import subprocess
+    import sys
+
+    a, _ = robot_files
+    key, value = setting.split("=")
+    p = subprocess.run([sys.executable, "-m", "softregen", "simulate", str(a), "--sim-time", "0.01", "--quiet"],
+                       capture_output=True, text=True, env={**os.environ, key: value}, timeout=300)
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    assert p.stderr.strip().splitlines()[-1] == (
+        f"softregen simulate: error: SOFTREGEN_THREADS={value!r}; use a whole number of CPU threads >= 1")
+
+
+def test_both_compile_modes_and_one_thread_give_the_same_bits(tmp_path):
+    """SOFTREGEN_COMPILE=full (taichi's advanced_optimization on), the default fast compile and
+    the fast compile on one thread run the same physics: every distance and step count equal,
+    in both precisions."""
     import os
     import subprocess
     import sys
@@ -117,10 +133,11 @@ def test_both_compile_modes_give_the_same_bits(tmp_path):
         "    out[prec] = [r.distance.tolist(), r.steps.tolist()]\n"
         "print(json.dumps(out))\n")
     got = {}
-    for mode in ("fast", "full"):
-        env = {**os.environ, "SOFTREGEN_COMPILE": mode, "TI_OFFLINE_CACHE_FILE_PATH": str(tmp_path / mode)}
+    for mode, threads in (("fast", ""), ("full", ""), ("fast", "1")):
+        env = {**os.environ, "SOFTREGEN_COMPILE": mode, "SOFTREGEN_THREADS": threads,
+               "TI_OFFLINE_CACHE_FILE_PATH": str(tmp_path / mode)}
         p = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=600)
         assert p.returncode == 0, p.stderr[-2000:]
-        got[mode] = json.loads(p.stdout.strip().splitlines()[-1])
-    assert got["fast"] == got["full"]
+        got[mode + threads] = json.loads(p.stdout.strip().splitlines()[-1])
+    assert got["fast"] == got["full"] == got["fast1"]
     assert any(d > 0 for d in got["fast"]["f64"][0])  # the bodies moved

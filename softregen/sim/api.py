@@ -49,7 +49,7 @@ class ArchUnavailable(RuntimeError):
 
 
 class SettingError(ValueError):
-    """SOFTREGEN_ARCH or SOFTREGEN_COMPILE holds a value that is not one of its choices."""
+    """SOFTREGEN_ARCH, SOFTREGEN_COMPILE or SOFTREGEN_THREADS holds a value it does not take."""
 
 
 def init_taichi(arch: str | None = None) -> str:
@@ -58,7 +58,9 @@ def init_taichi(arch: str | None = None) -> str:
 
     ``SOFTREGEN_COMPILE``: ``fast`` (the default) compiles without taichi's advanced_optimization
     passes, ``full`` with them (the compile before they were turned off, kept to measure it);
-    both give bit-identical results at the same speed."""
+    both give bit-identical results at the same speed. ``SOFTREGEN_THREADS``: the CPU threads
+    the simulator may use (default: every core); results do not depend on it (each robot steps
+    in one thread), so two long runs side by side can take one core each."""
     if _STATE["arch"] is not None:
         return _STATE["arch"]
     want = (arch or os.environ.get("SOFTREGEN_ARCH") or "cpu").lower()
@@ -73,6 +75,12 @@ def init_taichi(arch: str | None = None) -> str:
     compile_mode = os.environ.get("SOFTREGEN_COMPILE", "fast").lower()
     if compile_mode not in COMPILE_MODES:
         raise SettingError(f"SOFTREGEN_COMPILE={compile_mode!r}; use one of {COMPILE_MODES}")
+    threads = {}
+    if os.environ.get("SOFTREGEN_THREADS"):
+        n = os.environ["SOFTREGEN_THREADS"]
+        if not (n.isdigit() and int(n) >= 1):
+            raise SettingError(f"SOFTREGEN_THREADS={n!r}; use a whole number of CPU threads >= 1")
+        threads = {"cpu_max_num_threads": int(n)}
     with contextlib.redirect_stdout(io.StringIO()):
         # fast_math stays off: the kernels test for NaN and rely on IEEE comparisons.
         # advanced_optimization (taichi's own IR optimisations before LLVM's) is off unless
@@ -80,7 +88,7 @@ def init_taichi(arch: str | None = None) -> str:
         # optimising the same code afterwards, changes neither the speed nor a bit of the
         # results (bench/sim_compile.py measures both)
         ti.init(arch=getattr(ti, want), default_fp=ti.f64, default_ip=ti.i32, fast_math=False,
-                advanced_optimization=compile_mode == "full",
+                advanced_optimization=compile_mode == "full", **threads,
                 offline_cache=True, log_level=ti.ERROR if want != "cpu" else ti.WARN, random_seed=0)
     got = ti.lang.impl.current_cfg().arch
     if want != "cpu" and got in (ti.x64, ti.arm64):  # taichi falls back to the CPU without a GPU
