@@ -69,8 +69,16 @@ def test_training_and_inference_paths_give_the_same_states():
 def test_compiled_and_tensor_op_training_agree_over_a_long_unroll(config):
     """56 steps of a 7x7x7 batch, as in training: the compiled loops and the tensor-op
     backward give the same state and gradients (to float rounding), and a rerun of the
-    compiled loops gives bit-identical ones."""
+    compiled loops gives bit-identical ones.
+
+    The last layer is scaled by 0.3 so that the state stays bounded, as a training's does: at
+    full scale a random paper_text network's state grows 10^4-fold over the 56 steps, which
+    amplifies the rounding of the two summation orders past any fixed tolerance (x.grad off
+    by 1.3e-3 of its largest value on an AMD EPYC, under 1e-4 on the Intel machines before);
+    scaled, the largest state is about 70 and both paths agree to about 1e-6."""
     model = NCA(config, seed=0)
+    with torch.no_grad():
+        model.weights[-1].mul_(0.3)
     gen = torch.Generator().manual_seed(0)
     x0 = random_state((7, 7, 7), config, batch=3, seed=4)
     fire = torch.rand(56, 3, 7, 7, 7, generator=gen) < 0.5
