@@ -134,8 +134,10 @@ $(addsuffix /best_trajectory.npz,$(sort $(EVO_ROBUST) $(EVO_TARGETS))): $(EVO)/r
 	  --generations 300 --seed $(call evo_field,$*,s) --fitness-rescore 0.2 --out $(@D)
 	$(SOFTREGEN) grow $(@D) --out $(@D)/best.vxa --trajectory $@
 
-# 2. The targets: the 10 best distinct bodies of each run and the 20 fittest others of its last
-#    generation, simulated at five time-step fractions; the best biped, tripod and multiped
+# 2. The targets: the 50 best distinct bodies of each run and the 50 fittest others of its last
+#    generation (the tripod and multiped were picked from 10 and 20 of seed 0's; widening them
+#    there found no other eligible body, and costs a few minutes of simulation), simulated at
+#    five time-step fractions; the best biped, tripod and multiped
 #    (feet = patches of the lowest layer) of robust distance >= 20 that every cut bites
 #    (softregen.targets). Writes <class>.vxa, <class>_genome.npz (the growth NCA that grew it)
 #    and <class>.json for every class it can fill, and fails for a class it cannot (the
@@ -156,7 +158,7 @@ PAPER_TARGETS := biped tripod multiped
 TARGETS_DIR := data/morphologies
 .PHONY: paper-targets
 paper-targets: $(addsuffix /best_trajectory.npz,$(EVO_TARGETS))
-	$(SOFTREGEN) pick-targets $(EVO_TARGETS) --per-run 10 --final 20 --out $(TARGETS_DIR) --keep \
+	$(SOFTREGEN) pick-targets $(EVO_TARGETS) --per-run 50 --final 50 --out $(TARGETS_DIR) --keep \
 	  --candidates $(TARGETS_DIR)/targets_candidates.csv
 # $(call target_ready,<class>): fail with a one-line reason unless the target's record exists
 target_ready = test -f $(TARGETS_DIR)/$(1).json || { echo "no $(1) target yet: make -f data.mk paper-targets (data/MANIFEST.md)" >&2; exit 1; }

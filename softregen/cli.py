@@ -814,7 +814,8 @@ def _cmd_pick_targets(args):
             for suffix in (".json", ".vxa", "_genome.npz"):
                 (Path(args.out) / f"{cls}{suffix}").unlink(missing_ok=True)
     targets.write_targets(picks, args.out, min_distance=min_d,
-                          extra={"candidates": len(cands), "runs": [Path(r).name for r in args.runs]})
+                          extra={"candidates": len(cands), "runs": [Path(r).name for r in args.runs],
+                                 "per_run": args.per_run, "final": args.final})
     for cls, c in picks:
         print(f"{args.out}/{cls}.vxa: {c.run} generation {c.generation}, {c.feet} feet, "
               f"{morphology.num_voxels(c.morphology)} voxels, robust distance {c.robust_distance:.2f} "

@@ -194,7 +194,8 @@ def test_pick_targets_keep_leaves_existing_targets_and_fills_the_rest(tmp_path, 
     printed = capsys.readouterr().out
     assert "tripod.vxa: kept (3 feet)" in printed and "biped.vxa: r generation 4, 2 feet" in printed
     assert all((out / f).read_bytes() == b for f, b in kept.items())  # the tripod is not replaced
-    assert json.loads((out / "biped.json").read_text())["feet"] == 2
+    record = json.loads((out / "biped.json").read_text())
+    assert record["feet"] == 2 and (record["per_run"], record["final"]) == (10, 0)  # how wide the search was
     (out / "biped.json").write_text("{}")  # a damaged record is an error that names it
     assert cli.main(["pick-targets", str(run), "--out", str(out), "--keep"]) == 2
     assert "biped.json: not a target record" in capsys.readouterr().err
