@@ -58,7 +58,7 @@ def init_taichi(arch: str | None = None) -> str:
 
     ``SOFTREGEN_COMPILE``: ``fast`` (the default) compiles without taichi's advanced_optimization
     passes, ``full`` with them (the compile before they were turned off, kept to measure it);
-    both give bit-identical results at the same speed. ``SOFTREGEN_THREADS``: the CPU threads
+    both give bit-identical results at the same speed to within a few percent. ``SOFTREGEN_THREADS``: the CPU threads
     the simulator may use (default: every core); results do not depend on it (each robot steps
     in one thread), so two long runs side by side can take one core each."""
     if _STATE["arch"] is not None:
@@ -85,8 +85,8 @@ def init_taichi(arch: str | None = None) -> str:
         # fast_math stays off: the kernels test for NaN and rely on IEEE comparisons.
         # advanced_optimization (taichi's own IR optimisations before LLVM's) is off unless
         # SOFTREGEN_COMPILE=full: it triples the cold compile of Engine.run and, LLVM
-        # optimising the same code afterwards, changes neither the speed nor a bit of the
-        # results (bench/sim_compile.py measures both)
+        # optimising the same code afterwards, changes no bit of the results and the speed
+        # by less than this machine's noise (bench/sim_compile.py, bench/sim_throughput.py)
         ti.init(arch=getattr(ti, want), default_fp=ti.f64, default_ip=ti.i32, fast_math=False,
                 advanced_optimization=compile_mode == "full", **threads,
                 offline_cache=True, log_level=ti.ERROR if want != "cpu" else ti.WARN, random_seed=0)
