@@ -253,6 +253,7 @@ def run(config: RegenEvolutionConfig, task: RegenTask, seed: int, out, *, progre
         state, history, rows, elapsed = ga.init(params, gcfg.num_params, seed), [], [], 0.0
         best = np.zeros(gcfg.num_params, np.float32)  # best-ever genome (rows hold its fitness)
     t_session = time.perf_counter()
+    session_code = provenance.code_version()  # the code this session runs (the tree may change before it ends)
     bar = tqdm(total=config.generations, initial=state.generation, disable=not progress, unit="gen",
                desc=f"regen-evolve {target_name or ''} {config.network} seed {seed}")
     with provenance.sigterm_requests() as interrupted:  # a SIGTERM stops after this generation
@@ -271,7 +272,7 @@ def run(config: RegenEvolutionConfig, task: RegenTask, seed: int, out, *, progre
             best_matches=np.float64(max(r["best"] for r in rows)), grid_cells=np.int64(task.grid_cells)))
         (out / "checkpoint.npz").unlink(missing_ok=True)
         prov["status"] = "complete"
-    prov.setdefault("sessions", []).append({"code_version": provenance.code_version(),
+    prov.setdefault("sessions", []).append({"code_version": session_code,
                                             "wall_s": round(time.perf_counter() - t_session, 3),
                                             "generations_done": done,
                                             **({"stopped_by": "SIGTERM"} if interrupted else {})})

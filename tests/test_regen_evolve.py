@@ -121,6 +121,20 @@ def test_a_start_rounded_differently_in_the_last_place_is_the_same_run(body, tmp
     assert len(regen_evolve.load_result(tmp_path)["generations"]) == 3
 
 
+def test_a_session_records_the_code_it_started_with(body, tmp_path, monkeypatch):
+    """A run's session names the code it ran, read when it began: the tree may change (a
+    commit) before the session ends. Here the 'version' changes once a checkpoint exists."""
+    from softregen import provenance
+
+    monkeypatch.setattr(provenance, "code_version",
+                        lambda: "later" if (tmp_path / "checkpoint.npz").exists() else "started")
+    regen_evolve.run(regen_evolve.RegenEvolutionConfig.tiny(generations=4), regen_evolve.start_from_body(body, "left"),
+                     1, tmp_path, progress=False, stop_after=2)
+    assert (tmp_path / "checkpoint.npz").exists()
+    prov = json.loads((tmp_path / "provenance.json").read_text())
+    assert [s["code_version"] for s in prov["sessions"]] == ["started"]
+
+
 def test_unknown_damage_is_rejected():
     with pytest.raises(ValueError, match="unknown damage"):
         regen_evolve.RegenEvolutionConfig(damage="middle")
