@@ -154,12 +154,18 @@ $(addsuffix /best_trajectory.npz,$(sort $(EVO_ROBUST) $(EVO_TARGETS))): $(EVO)/r
 #    and the steps after this one should not wait on it. Seed 0 alone gave no biped that every
 #    cut bites (2 eligible of all its 106 distinct bests and last-generation bodies: a tripod
 #    and a multiped; its late walkers are one-voxel-thick walls), so seed 1 adds candidates.
+#    `paper-targets-now` makes the same pick from the runs as they stand, without finishing
+#    them: a run still under way offers its best bodies so far and, for --final, the elites of
+#    its last finished generation (its checkpoint); the records name the unfinished runs.
 PAPER_TARGETS := biped tripod multiped
 TARGETS_DIR := data/morphologies
-.PHONY: paper-targets
-paper-targets: $(addsuffix /best_trajectory.npz,$(EVO_TARGETS))
-	$(SOFTREGEN) pick-targets $(EVO_TARGETS) --per-run 50 --final 50 --out $(TARGETS_DIR) --keep \
+PICK_TARGETS = $(SOFTREGEN) pick-targets $(EVO_TARGETS) --per-run 50 --final 50 --out $(TARGETS_DIR) --keep \
 	  --candidates $(TARGETS_DIR)/targets_candidates.csv
+.PHONY: paper-targets paper-targets-now
+paper-targets: $(addsuffix /best_trajectory.npz,$(EVO_TARGETS))
+	$(PICK_TARGETS)
+paper-targets-now:
+	$(PICK_TARGETS)
 # $(call target_ready,<class>): fail with a one-line reason unless the target's record exists
 target_ready = test -f $(TARGETS_DIR)/$(1).json || { echo "no $(1) target yet: make -f data.mk paper-targets (data/MANIFEST.md)" >&2; exit 1; }
 

@@ -766,7 +766,8 @@ def _add_pick_targets(sub):
     p.add_argument("--out", required=True, metavar="DIR", help="folder for <class>.vxa and <class>.json")
     p.add_argument("--per-run", type=int, default=10, help="distinct best bodies taken from each run (default 10)")
     p.add_argument("--final", type=int, default=0, metavar="K",
-                   help="also the K fittest distinct bodies of each run's last generation (default 0)")
+                   help="also the K fittest distinct bodies of each run's last generation (default 0; a run still "
+                        "under way offers its last finished generation's elites, from its checkpoint)")
     p.add_argument("--min-distance", type=float, default=None,
                    help="robust distance a target needs, voxel lengths (default softregen.targets.MIN_DISTANCE)")
     p.add_argument("--candidates", metavar="CSV", default=None, help="also write every candidate's distances here")
@@ -788,6 +789,15 @@ def _cmd_pick_targets(args):
         if not (Path(r) / "config.json").exists():
             raise UserError(f"{r} is not an evolution run folder (no config.json)")
     min_d = targets.MIN_DISTANCE if args.min_distance is None else args.min_distance
+    unfinished = {}  # run: generations finished, where the last generation comes from a checkpoint
+    if args.final:
+        from .evolve import load_run
+
+        for r in args.runs:
+            if not (Path(r) / "final_population.npz").exists() and (Path(r) / "checkpoint.npz").exists():
+                unfinished[Path(r).name] = len(load_run(r).best.get("fitness", ()))
+                print(f"{r}: unfinished ({unfinished[Path(r).name]} generations): its last generation's "
+                      f"elites stand in for the final population")
     try:
         cands = targets.candidates_from_runs(args.runs, args.per_run, final=args.final)
     except ValueError as e:
@@ -815,7 +825,8 @@ def _cmd_pick_targets(args):
                 (Path(args.out) / f"{cls}{suffix}").unlink(missing_ok=True)
     targets.write_targets(picks, args.out, min_distance=min_d,
                           extra={"candidates": len(cands), "runs": [Path(r).name for r in args.runs],
-                                 "per_run": args.per_run, "final": args.final})
+                                 "per_run": args.per_run, "final": args.final,
+                                 **({"unfinished_runs": unfinished} if unfinished else {})})
     for cls, c in picks:
         print(f"{args.out}/{cls}.vxa: {c.run} generation {c.generation}, {c.feet} feet, "
               f"{morphology.num_voxels(c.morphology)} voxels, robust distance {c.robust_distance:.2f} "

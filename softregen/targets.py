@@ -194,7 +194,8 @@ def run_candidates(run_path, per_run: int = 10, final: int = 0) -> list[Candidat
 
     ``final`` > 0 adds the ``final`` fittest distinct bodies of the run's last generation
     (``final_population.npz``) not among those: re-scoring a final population finds robust
-    walkers that a chaotic best hid.
+    walkers that a chaotic best hid. A run still under way offers its last finished
+    generation's elites instead (``last_generation``).
     """
     from .evolve import load_run
 
@@ -212,11 +213,7 @@ def run_candidates(run_path, per_run: int = 10, final: int = 0) -> list[Candidat
     found = [Candidate(run.best_of(g)[1], (), name, g, float(run.best["fitness"][g]), run.best_of(g)[0], gcfg)
              for g in gens]
     if final:
-        path = run.path / "final_population.npz"
-        if not path.exists():
-            raise ValueError(f"{run_path}: the run has no final_population.npz (not finished?)")
-        with np.load(path) as z:
-            bodies, fitness, genomes, gen = z["morphology"], z["fitness"], z["population"], int(z["generation"])
+        bodies, fitness, genomes, gen, _ = last_generation(run)
         seen, added = {c.morphology.tobytes() for c in found}, 0
         for i in sorted(range(len(bodies)), key=lambda i: (-float(fitness[i]), i)):
             key = bodies[i].tobytes()
@@ -225,6 +222,33 @@ def run_candidates(run_path, per_run: int = 10, final: int = 0) -> list[Candidat
                 added += 1
                 found.append(Candidate(bodies[i], (), name, gen, float(fitness[i]), genomes[i], gcfg))
     return found
+
+
+def last_generation(run) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, bool]:
+    """(bodies, fitness, genomes, generation, finished) of a loaded run's last generation.
+
+    A finished run's is ``final_population.npz``, the whole population. A run still under way
+    (``checkpoint.npz``) has evaluated generation ``generation`` last; its checkpoint holds the
+    elites carried out of it, the fittest of that generation with their fitness, and their
+    bodies are grown again from their genomes, as evolution grew them.
+    """
+    from . import growth
+
+    path = run.path / "final_population.npz"
+    if path.exists():
+        with np.load(path) as z:
+            return z["morphology"], z["fitness"], z["population"], int(z["generation"]), True
+    path = run.path / "checkpoint.npz"
+    if not path.exists():
+        raise ValueError(f"{run.path}: the run has neither final_population.npz nor checkpoint.npz")
+    with np.load(path) as z:
+        elite, genomes, fitness = z["elite"].astype(bool), z["population"], z["fitness"]
+        gen = int(z["generation"]) - 1
+    if gen < 0 or not elite.any():
+        raise ValueError(f"{run.path}: the run has no finished generation yet")
+    genomes, fitness = genomes[elite], fitness[elite]
+    bodies = growth.grow(genomes, run.config.growth_config(), threads=1).morphology
+    return bodies, fitness, genomes, gen, False
 
 
 def candidates_from_runs(run_paths, per_run: int = 10, fractions=ROBUST_DT_FRAC, final: int = 0,

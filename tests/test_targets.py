@@ -244,3 +244,31 @@ def test_candidates_are_a_runs_distinct_best_bodies_with_their_distances(tmp_pat
     cands = targets.candidates_from_runs([out], per_run=3, fractions=(0.9, 0.8), sim_time=0.02, settle_time=0.01)
     assert [len(c.distances) for c in cands] == [2] * len(found)
     assert all(np.isfinite(c.distances).all() for c in cands)
+
+
+@pytest.mark.slow
+def test_an_unfinished_runs_last_generation_is_its_checkpointed_elites(tmp_path, capsys):
+    pytest.importorskip("taichi")
+    from softregen import cli, evolve, growth
+
+    cfg = evolve.EvolutionConfig.paper(3, "ff", population=8, generations=5, fitness="stand-in", empty_fitness=-20.0)
+    out = evolve.run(cfg, 2, tmp_path / "run", progress=False, stop_after=3)
+    assert not (out / "final_population.npz").exists() and (out / "checkpoint.npz").exists()
+    run = evolve.load_run(out)
+    bodies, fitness, genomes, gen, finished = targets.last_generation(run)
+    assert gen == 2 and not finished  # generations 0-2 are done; the checkpoint is set for generation 3
+    n_elite = cfg.ga_params().elitism
+    assert len(bodies) == len(fitness) == len(genomes) == n_elite >= 1
+    assert np.isfinite(fitness).all() and fitness.max() == run.best["fitness"][2]  # the fittest of generation 2
+    for m, g in zip(bodies, genomes):  # each elite's genome grows its body again
+        assert np.array_equal(growth.grow_one(g, cfg.growth_config(), history=False).morphology[0], m)
+    extra = targets.run_candidates(out, per_run=1, final=8)[1:]
+    assert extra and all(c.generation == 2 for c in extra)
+    evolve.run(cfg, 2, out, progress=False)  # finished: the whole final population again
+    assert targets.last_generation(evolve.load_run(out))[3:] == (4, True)
+    (out / "final_population.npz").unlink()
+    (out / "checkpoint.npz").unlink(missing_ok=True)
+    with pytest.raises(ValueError, match="neither final_population.npz nor checkpoint.npz"):
+        targets.last_generation(evolve.load_run(out))
+    assert cli.main(["pick-targets", str(out), "--final", "2", "--out", str(tmp_path / "t")]) == 2
+    assert "neither final_population.npz nor checkpoint.npz" in capsys.readouterr().err
