@@ -654,7 +654,7 @@ def pipeline_status():
     stopped between sessions, or one still running: the files cannot tell."""
     import pandas as pd
 
-    from . import regen_evolve
+    from . import growth, regen_evolve
 
     rows, root = [], data_dir()
     for path in sorted((root / "evolution").glob("robust_*")):  # 1. the rescored evolution runs
@@ -668,15 +668,31 @@ def pipeline_status():
     state = "complete" if len(picked) == 3 else "partial" if picked else "not started"
     rows.append({"step": "2 targets", "run": "morphologies", "state": state,
                  "done": len(picked), "of": 3, "unit": "target"})
-    for path in sorted(p for p in (root / "regen_evolved").glob("*_*") if p.name.split("_")[0] in TARGET_SLOTS):
-        total = int(_json_or_empty(path / "config.json").get("config", {}).get("generations", 0))
-        complete = (path / "result.npz").exists()  # 3. Table 1's runs
-        done = total if complete else regen_evolve.checkpointed_generation(path)
+    # 3. Table 1's runs: every picked target with both network types (data.mk's
+    # REGEN_EVO_PAPER), started or not; a run not started is estimated at the rate of the
+    # runs of its network type so far.
+    planned = {f"{slot}_{net}" for slot in picked for net in growth.NETWORKS}
+    found = {p.name for p in (root / "regen_evolved").glob("*_*") if p.name.split("_")[0] in TARGET_SLOTS}
+    step3 = []
+    for name in sorted(planned | found):
+        path = root / "regen_evolved" / name
+        total = int(_json_or_empty(path / "config.json").get("config", {}).get("generations", 0)) or \
+            regen_evolve.RegenEvolutionConfig.paper().generations
+        complete = (path / "result.npz").exists()
+        done = total if complete else regen_evolve.checkpointed_generation(path) if path.is_dir() else 0
         busy = _json_or_empty(path / "provenance.json").get("generation_s_total")
-        rows.append(_progress_row("3 regen-evolve", path, done, total, "generation",
-                                  busy / done if busy and done else None, complete))
-    for path in (root / "regen" / slot for slot in TARGET_SLOTS):  # 4. Tables 2-3's trainings
+        step3.append((path, done, total, busy / done if busy and done else None, complete))
+    rates = {net: [per for path, _, _, per, _ in step3 if per and path.name.endswith(f"_{net}")]
+             for net in growth.NETWORKS}
+    for path, done, total, per, complete in step3:
+        if per is None and rates.get(path.name.rsplit("_", 1)[-1]):
+            per = float(np.median(rates[path.name.rsplit("_", 1)[-1]]))
+        rows.append(_progress_row("3 regen-evolve", path, done, total, "generation", per, complete))
+    for slot in TARGET_SLOTS:  # 4. Tables 2-3's trainings
+        path = root / "regen" / slot
         if not path.is_dir():
+            if slot in picked:
+                rows.append(_progress_row("4 train-regen", path, 0, 0, "step", None, False))
             continue
         loss = pd.read_csv(path / "loss.csv") if (path / "loss.csv").exists() else pd.DataFrame()
         complete = (path / "eval.json").exists()  # trained and evaluated

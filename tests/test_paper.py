@@ -292,6 +292,12 @@ def test_pipeline_status_says_how_far_each_run_got(monkeypatch, tmp_path):
     assert (t.loc["biped_ff", "state"], t.loc["biped_ff", "done"], t.loc["biped_ff", "of"]) == (
         "unfinished", 2, rcfg.generations)
     assert (t.loc["tripod", "state"], t.loc["tripod", "done"]) == ("complete", 10)
+    # a picked target's runs not started yet are listed; with no LSTM run so far, its hours left are unknown
+    assert (t.loc["biped_lstm", "state"], t.loc["biped_lstm", "done"]) == ("not started", 0)
+    assert t.loc["biped_lstm", "of"] == regen_evolve.RegenEvolutionConfig.paper().generations
+    assert np.isnan(t.loc["biped_lstm", "hours_left"])  # no LSTM run has a rate yet
+    assert t.loc["biped", "state"] == "not started" and t.loc["biped", "step"] == "4 train-regen"
+    assert "tripod_ff" not in t.index  # the tripod is not a picked target here
 
 
 def test_regen_pairs_match_runs_of_the_same_body(tmp_path):
