@@ -107,9 +107,15 @@ def tell(state: GAState, params: GAParams, fitness) -> GAState:
     n_children = params.population - params.elitism
     parent_idx = order[rng.integers(0, params.truncation, size=n_children)]
     noise = rng.standard_normal((n_children, state.population.shape[1]), dtype=np.float32)
-    children = state.population[parent_idx] + np.float32(params.sigma) * noise
     elites = order[:params.elitism]
-    population = np.concatenate([state.population[elites], children.astype(np.float32)])
+    # In place, into the next population: the same float32 sums as parent + sigma * noise,
+    # without the temporary copies of a 100 MB population (a replayed run tells every generation).
+    population = np.empty((params.population, state.population.shape[1]), dtype=np.float32)
+    np.take(state.population, elites, axis=0, out=population[:params.elitism])
+    children = population[params.elitism:]
+    np.take(state.population, parent_idx, axis=0, out=children)
+    noise *= np.float32(params.sigma)
+    children += noise
     known = np.concatenate([f[elites], np.full(n_children, np.nan)])
     return replace(state, generation=state.generation + 1, population=population, fitness=known,
                    parents=np.concatenate([elites, parent_idx]).astype(np.int64),
