@@ -680,7 +680,8 @@ def pipeline_status():
             regen_evolve.RegenEvolutionConfig.paper().generations
         complete = (path / "result.npz").exists()
         done = total if complete else regen_evolve.checkpointed_generation(path) if path.is_dir() else 0
-        busy = _json_or_empty(path / "provenance.json").get("generation_s_total")
+        busy = _json_or_empty(path / "provenance.json").get("generation_s_total") if complete else \
+            regen_evolve.checkpointed_seconds(path)
         step3.append((path, done, total, busy / done if busy and done else None, complete))
     rates = {net: [per for path, _, _, per, _ in step3 if per and path.name.endswith(f"_{net}")]
              for net in growth.NETWORKS}

@@ -319,6 +319,16 @@ def checkpointed_generation(path) -> int:
     return _checkpointed_generation(Path(path))
 
 
+def checkpointed_seconds(path) -> float | None:
+    """The generation compute, in seconds, of the generations a run folder's checkpoint holds
+    (None without one): unlike ``provenance.json``'s, up to date while the run goes on."""
+    path = Path(path)
+    if not (path / "checkpoint.npz").exists():
+        return None
+    with np.load(path / "checkpoint.npz") as z:
+        return float(z["elapsed"])
+
+
 def load_result(path) -> dict:
     """The finished run's best genome, regrown body, task and per-generation table."""
     import pandas as pd

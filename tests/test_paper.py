@@ -291,6 +291,9 @@ def test_pipeline_status_says_how_far_each_run_got(monkeypatch, tmp_path):
     # only checkpointed generations count: 3 ran, the checkpoint holds 2
     assert (t.loc["biped_ff", "state"], t.loc["biped_ff", "done"], t.loc["biped_ff", "of"]) == (
         "unfinished", 2, rcfg.generations)
+    # its rate is the checkpoint's compute over the generations it holds
+    assert t.loc["biped_ff", "s_per_unit"] == pytest.approx(
+        round(regen_evolve.checkpointed_seconds(tmp_path / "regen_evolved" / "biped_ff") / 2, 2))
     assert (t.loc["tripod", "state"], t.loc["tripod", "done"]) == ("complete", 10)
     # a picked target's runs not started yet are listed; with no LSTM run so far, its hours left are unknown
     assert (t.loc["biped_lstm", "state"], t.loc["biped_lstm", "done"]) == ("not started", 0)
