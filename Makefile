@@ -52,8 +52,8 @@ build/notebooks/fig_cell_types.ipynb: data/morphologies/walker.vxa
 # Which bodies stand for the paper's Biped, Tripod and Multiped (softregen.paper.regen_targets).
 TARGETS_JSON := $(wildcard data/morphologies/biped.json data/morphologies/tripod.json data/morphologies/multiped.json)
 REGEN_EVOLVED := $(wildcard data/regen_evolved/*/result.npz) $(TARGETS_JSON)
-build/notebooks/fig_evolved_regeneration.ipynb: $(REGEN_EVOLVED)
-build/notebooks/table_evolved_regeneration.ipynb: $(REGEN_EVOLVED) $(wildcard data/regen_evolved/*/locomotion.json)
+build/notebooks/fig_evolved_regeneration.ipynb: $(REGEN_EVOLVED) $(wildcard data/regen_evolved/*/checkpoint.npz)
+build/notebooks/table_evolved_regeneration.ipynb: $(REGEN_EVOLVED) $(wildcard data/regen_evolved/*/locomotion.json data/regen_evolved/*/checkpoint.npz)
 build/notebooks/fig_locomotion_recovery.ipynb: $(REGEN_EVOLVED) $(wildcard data/regen_evolved/*/locomotion.json data/regen/*/eval.json)
 build/notebooks/table_paper_comparison.ipynb: $(REGEN_EVOLVED) $(wildcard data/evolution/*/generations.csv \
   data/evolution/*/provenance.json data/regen_evolved/*/locomotion.json data/regen_evolved/*/provenance.json \

@@ -11,7 +11,8 @@
 #
 # For each body: the original, the body with its left side removed, and the body the evolved
 # regeneration NCA regrew in 10 steps (top rows); the development of the regrowth step by
-# step; and the GA's fitness (matched cells of the 9x9x9 grid) over generations. Cached runs
+# step; and the GA's fitness (matched cells of the 9x9x9 grid) over generations, feed forward
+# against recurrent (Fig. 5e). Cached runs
 # are `data/regen_evolved/<body>/` (`softregen regen-evolve`) for the bodies
 # `softregen.paper.regen_targets` matches to the paper's Biped, Tripod and Multiped; at
 # `SCALE=tiny` a toy run.
@@ -51,15 +52,37 @@ fig.tight_layout()
 paper.save_figure(fig, "fig_evolved_regeneration")
 
 # %% [markdown]
-# ## Fitness over generations
+# ## Fitness over generations, feed forward against recurrent (Fig. 5e)
+#
+# Every run of each target (`paper.load_evolved_regen(every_network=True)`): the best and the
+# mean matched cells per generation, feed forward solid and recurrent (LSTM) dashed. A run
+# still under way shows the generations its checkpoint holds.
 
 # %%
-fig, ax = plt.subplots(figsize=(5, 3.2))
-for name, res in results.items():
-    g = res["generations"]
-    ax.plot(g["generation"], g["best"], label=f"{name} best")
-    ax.plot(g["generation"], g["mean"], ls="--", alpha=0.6, label=f"{name} mean")
-ax.axhline(int(next(iter(results.values()))["grid_cells"]), color="k", lw=0.6)
-ax.set_xlabel("generation"); ax.set_ylabel("matched cells (of 729)")
-ax.legend(fontsize=7)
+every = paper.load_evolved_regen(SCALE, locomotion=False, every_network=True)
+by_target = {}
+for name, r in every.items():
+    by_target.setdefault(paper.target_of(name), []).append(r)
+ncols = min(3, len(by_target))
+nrows = -(-len(by_target) // ncols)
+fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 3.0 * nrows), squeeze=False, sharey=True)
+styles = {"ff": "-", "lstm": "--"}
+for ax in axes.flat[len(by_target):]:
+    ax.set_visible(False)
+for ax, (target, rs) in zip(axes.flat, by_target.items()):
+    for r in rs:
+        h, net = r.history, r.config.network
+        if not len(h):
+            continue
+        state = "" if r.finished else f", {len(h)} of {r.config.generations} gen."
+        line, = ax.plot(h["generation"], h["best"], ls=styles[net], label=f"{net} best ({h['best'].max():.0f}{state})")
+        ax.plot(h["generation"], h["mean"], ls=styles[net], color=line.get_color(), alpha=0.4, lw=0.8)
+    ax.axhline(729, color="k", lw=0.6)
+    stands = f" ({rs[0].paper})" if rs[0].paper else ""
+    ax.set_title(f"{target}{stands}", fontsize=9)
+    ax.set_xlabel("generation")
+    ax.legend(fontsize=7, loc="lower right")
+for ax in axes[:, 0]:
+    ax.set_ylabel("matched cells (of 729; faint: mean)")
+fig.tight_layout()
 paper.save_figure(fig, "fig_evolved_regeneration_fitness")

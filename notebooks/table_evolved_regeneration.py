@@ -60,3 +60,34 @@ for name, r in runs.items():
 table = pd.DataFrame(rows)
 paper.save_table(table, "table_evolved_regeneration", floatfmt=".3g")
 table
+
+# %% [markdown]
+# ## Both network types, target by target
+#
+# The paper trained feed-forward and recurrent regeneration NCAs for every target and reports
+# the better one (section 4.1.2: Biped and Tripod feed forward, Multiped recurrent, "consistent
+# with the original network type for locomotion"). The table above does the same; this one
+# lists every run, so that the other network's result is not lost. A run still under way (or
+# stopped between sessions) shows its best so far and the generations its checkpoint holds.
+
+# %%
+every = paper.load_evolved_regen(SCALE, every_network=True)
+shown = set(runs)
+rows = []
+for name, r in every.items():
+    cfg, hist = r.config, r.history
+    loc = r.locomotion if r.finished and (r.path / "locomotion.json").exists() else {}
+    best = float(hist["best"].max()) if len(hist) else np.nan  # matched cells, best so far
+    rows.append({
+        "target": paper.target_of(name), "paper target": r.paper or "", "network": NETWORKS[cfg.network],
+        "state": "complete" if r.finished else "unfinished" if len(hist) else "started",
+        "generations": f"{len(hist)}/{cfg.generations}",
+        "best matched cells": best,
+        "similarity %": 100 * float(hist["best_similarity"].max()) if len(hist) else np.nan,
+        "regrown %": 100 * loc["regrown_ratio"] if loc else np.nan,
+        "in Table 1": "yes" if name in shown and r.finished else "",
+        "paper's better network": paper_values.value("table1", r.paper, "network", "") if r.paper else "",
+    })
+networks_table = pd.DataFrame(rows)  # the targets in Table 1's order, feed forward first
+paper.save_table(networks_table, "table_evolved_regeneration_networks", floatfmt=".3g")
+networks_table

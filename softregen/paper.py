@@ -535,16 +535,33 @@ class EvolvedRegenRun:
         except (OSError, KeyError, ValueError) as e:
             raise CacheError(f"corrupt cached result {self.path} ({e}); rebuild it with: {self._rebuild()}") from None
 
-    @property
+    @cached_property
     def config(self):
-        """The run's RegenEvolutionConfig."""
+        """The run's RegenEvolutionConfig (config.json, written when the run starts)."""
         from .regen_evolve import RegenEvolutionConfig
 
-        return RegenEvolutionConfig.from_dict(self.result["config"]["config"])
+        raw = read_json(self.path / "config.json", self._rebuild())
+        try:
+            return RegenEvolutionConfig.from_dict(raw["config"])
+        except (KeyError, TypeError, ValueError) as e:
+            raise CacheError(f"corrupt {self.path / 'config.json'} ({e}); rebuild it with: {self._rebuild()}") from None
+
+    @property
+    def finished(self) -> bool:
+        """Every generation ran (result.npz is written at the end)."""
+        return (self.path / "result.npz").exists()
 
     @property
     def generations(self):
         return self.result["generations"]
+
+    @cached_property
+    def history(self):
+        """Best, mean and quartiles of the matched cells per generation: a finished run's
+        generations.csv, or the generations an unfinished run's checkpoint holds."""
+        from . import regen_evolve
+
+        return self.generations if self.finished else regen_evolve.checkpointed_rows(self.path)
 
     @cached_property
     def locomotion(self) -> dict:
@@ -581,23 +598,39 @@ class EvolvedRegenRun:
         return self.matches / self.grid_cells
 
 
-def load_evolved_regen(scale_name: str | None = None, *, locomotion: bool = True) -> dict:
-    """The evolutionary-regeneration runs by body name: ``data/regen_evolved/<body>`` for the
-    targets of ``regen_targets("regen_evolved")`` at SCALE=cached; at SCALE=tiny one toy run of
-    ``softregen regen-evolve --tiny`` on walker.vxa (with its locomotion if asked)."""
+def _toy_evolved_regen(name: str, network: str, locomotion: bool) -> "EvolvedRegenRun":
+    from . import cli
+
+    folder = scratch_dir("regen_evolved_tiny") / name
+    if not (folder / "result.npz").exists() or (locomotion and not (folder / "locomotion.json").exists()):
+        argv = ["regen-evolve", "data/morphologies/walker.vxa", "--tiny", "--network", network,
+                "--quiet", "--out", str(folder)]
+        if cli.main(argv + (["--locomotion"] if locomotion else [])) != 0:
+            raise RuntimeError(f"the toy regen-evolve run {name} failed")
+    return EvolvedRegenRun(name, folder, PAPER_TARGETS[0], "the SCALE=tiny notebook remakes it")
+
+
+def load_evolved_regen(scale_name: str | None = None, *, locomotion: bool = True,
+                       every_network: bool = False) -> dict:
+    """The evolutionary-regeneration runs by run name: ``data/regen_evolved/<body>[_<network>]``
+    for the targets of ``regen_targets("regen_evolved")`` at SCALE=cached, the better network's
+    run of each target (as Table 1 shows); with ``every_network``, every run started, finished
+    or not (``EvolvedRegenRun.finished``, ``.history``). At SCALE=tiny one toy run of
+    ``softregen regen-evolve --tiny`` on walker.vxa (with its locomotion if asked), and with
+    ``every_network`` its LSTM twin, ``toy_lstm``."""
     scale_name = scale_name or scale()
     if scale_name == "tiny":
-        from . import cli
-
-        folder = scratch_dir("regen_evolved_tiny") / "toy"
-        if not (folder / "result.npz").exists() or (locomotion and not (folder / "locomotion.json").exists()):
-            argv = ["regen-evolve", "data/morphologies/walker.vxa", "--tiny", "--quiet", "--out", str(folder)]
-            if cli.main(argv + (["--locomotion"] if locomotion else [])) != 0:
-                raise RuntimeError("the toy regen-evolve run failed")
-        return {"toy": EvolvedRegenRun("toy", folder, PAPER_TARGETS[0], "the SCALE=tiny notebook remakes it")}
+        out = {"toy": _toy_evolved_regen("toy", "ff", locomotion)}
+        if every_network:
+            out["toy_lstm"] = _toy_evolved_regen("toy_lstm", "lstm", locomotion)
+        return out
     root = data_dir() / "regen_evolved"
     out = {}
     for t in regen_targets("regen_evolved"):
+        if every_network:
+            out.update({d.name: EvolvedRegenRun(d.name, d, t.paper) for d in _run_folders(root, t.name)
+                        if (d / "config.json").exists()})
+            continue
         # Of a target's runs with different network types, the one that regrew more cells: the
         # paper reports "the highest performing network type" (section 4.1.2).
         finished = _run_folders(root, t.name, FINISHED["regen_evolved"])

@@ -329,6 +329,19 @@ def checkpointed_seconds(path) -> float | None:
         return float(z["elapsed"])
 
 
+def checkpointed_rows(path):
+    """The per-generation table (``generations.csv``'s columns) of the generations a run folder's
+    checkpoint holds: a run still under way, or one stopped between sessions (empty without a
+    checkpoint)."""
+    import pandas as pd
+
+    path = Path(path)
+    if not (path / "checkpoint.npz").exists():
+        return pd.DataFrame()
+    with np.load(path / "checkpoint.npz") as z:
+        return pd.DataFrame(json.loads(str(z["rows"])))
+
+
 def load_result(path) -> dict:
     """The finished run's best genome, regrown body, task and per-generation table."""
     import pandas as pd

@@ -265,6 +265,32 @@ def test_of_a_targets_runs_with_two_networks_the_better_one_is_shown(monkeypatch
     assert list(got) == [f"biped_{best}"] and got[f"biped_{best}"].paper == "Biped"
 
 
+def test_every_network_lists_unfinished_runs_with_their_checkpointed_generations(monkeypatch, tmp_path):
+    monkeypatch.setenv("SOFTREGEN_DATA", str(tmp_path))
+    _write_targets(tmp_path, {"biped": {"name": "biped"}})
+    big = np.zeros((7, 7, 7), np.uint8)
+    big[1:6, 1:6, 1:6] = train.tiny_body()
+    task = regen_evolve.start_from_body(big, "left")
+    root = tmp_path / "regen_evolved"
+    cfg = regen_evolve.RegenEvolutionConfig.tiny  # 5 generations, a checkpoint every 2
+    done = regen_evolve.run(cfg("ff"), task, 0, root / "biped_ff", progress=False)
+    (done / "locomotion.json").write_text("{}")
+    regen_evolve.run(cfg("lstm"), task, 0, root / "biped_lstm", progress=False, stop_after=3)
+    (root / "biped_old").mkdir()  # no config.json: not a run
+    got = paper.load_evolved_regen("cached", every_network=True)
+    assert sorted(got) == ["biped_ff", "biped_lstm"]
+    ff, lstm = got["biped_ff"], got["biped_lstm"]
+    assert ff.finished and not lstm.finished
+    assert (ff.config.network, lstm.config.network) == ("ff", "lstm")
+    assert list(ff.history["generation"]) == list(range(5))
+    assert list(lstm.history["generation"]) == [0, 1]  # what its checkpoint holds, not the 3 that ran
+    assert ff.history["best"].max() == ff.matches
+    # Table 1 shows only the finished run
+    assert list(paper.load_evolved_regen("cached")) == ["biped_ff"]
+    # without a checkpoint, an unfinished run has no history yet
+    assert regen_evolve.checkpointed_rows(tmp_path / "nowhere").empty
+
+
 def test_pipeline_status_says_how_far_each_run_got(monkeypatch, tmp_path):
     import numpy as np
 
