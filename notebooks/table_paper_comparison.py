@@ -130,6 +130,28 @@ for name, r in evolved.items():
         v = loc[f"{q}_ratio"]
         add("table1", p, q, v, f"{100 * v:.1f}%", body=name, scale="distance / original", paper_target=p)
 
+# Both network types were evolved for every target; the paper found the better one to be the
+# network the target's locomotion evolved with (`Target.locomotion_network`: feed forward for
+# all of ours so far, as the targets come from feed-forward evolution runs).
+every = paper.load_evolved_regen(SCALE, locomotion=False, every_network=True)
+loco = {t.name: t.locomotion_network for t in paper.evolved_targets()}
+by_target = {}
+for name, r in every.items():
+    by_target.setdefault(paper.target_of(name), []).append(r)
+parts, agree, compared = [], 0, 0
+for target, rs in by_target.items():
+    cells = {r.config.network: (float(r.history["best"].max()) if len(r.history) else None, r) for r in rs}
+    walks = f" (walks by {NETWORKS[loco[target]]})" if loco.get(target) else ""
+    parts.append(f"{target}{walks}: " + ", ".join(
+        f"{NETWORKS[n]} {c:.0f}" + ("" if r.finished else f" ({len(r.history)} of {r.config.generations} gen.)")
+        for n, (c, r) in cells.items() if c is not None))
+    if loco.get(target) and len(cells) == 2 and all(r.finished for _, r in cells.values()):
+        compared += 1
+        agree += max(cells, key=lambda n: cells[n][0]) == loco[target]
+add("regen-evolve", "", "better network is the locomotion network's", agree,
+    f"{agree} of {compared} targets with both runs finished; " + "; ".join(parts),
+    body="all targets", scale="best matched cells of 729", paper_target="")
+
 # %% [markdown]
 # ## Differentiable regeneration (section 4.2, Tables 2-3)
 

@@ -197,6 +197,16 @@ class Target:
     paper: str | None  # "Biped", "Tripod", "Multiped"; None for an extra row (a reference body)
     info: dict = field(default_factory=dict, compare=False)  # the target record (<slot>.json)
 
+    @property
+    def locomotion_network(self) -> str | None:
+        """The growth network ("ff", "lstm") of the evolution run the body came from, which the
+        paper found to be the better regeneration network too (section 4.1.2); None for a
+        body with no recorded run, or a run no longer in data/evolution."""
+        config = data_dir() / "evolution" / str(self.info.get("run", "")) / "config.json"
+        if not self.info.get("run") or not config.exists():
+            return None
+        return read_json(config, f"make -f data.mk {config.parent}/best_trajectory.npz")["config"]["network"]
+
 
 def evolved_targets() -> tuple[Target, ...]:
     """The evolved targets recorded as ``data/morphologies/<slot>.json``, in the paper's order

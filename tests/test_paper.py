@@ -265,6 +265,19 @@ def test_of_a_targets_runs_with_two_networks_the_better_one_is_shown(monkeypatch
     assert list(got) == [f"biped_{best}"] and got[f"biped_{best}"].paper == "Biped"
 
 
+def test_a_targets_locomotion_network_is_its_evolution_runs(monkeypatch, tmp_path):
+    from softregen import evolve
+
+    monkeypatch.setenv("SOFTREGEN_DATA", str(tmp_path))
+    _write_targets(tmp_path, {"biped": {"name": "biped", "run": "walk_lstm"},
+                              "tripod": {"name": "tripod", "run": "gone"}, "multiped": {"name": "multiped"}})
+    cfg = evolve.EvolutionConfig.paper(2, "lstm", population=4, generations=1, fitness="stand-in")
+    evolve.run(cfg, 0, tmp_path / "evolution" / "walk_lstm", progress=False)
+    got = {t.name: t.locomotion_network for t in paper.evolved_targets()}
+    assert got == {"biped": "lstm", "tripod": None, "multiped": None}
+    assert paper.Target("walker-047", "Biped").locomotion_network is None
+
+
 def test_every_network_lists_unfinished_runs_with_their_checkpointed_generations(monkeypatch, tmp_path):
     monkeypatch.setenv("SOFTREGEN_DATA", str(tmp_path))
     _write_targets(tmp_path, {"biped": {"name": "biped"}})
