@@ -678,11 +678,12 @@ def regen_pairs(regen: dict, evolved: dict, *, by_paper: bool = False) -> list:
 # --- the pipeline's progress (issue 13's runs span sessions) ----------------------------------
 
 def _progress_row(step: str, path: Path, done: int, total: int, unit: str, per: float | None,
-                  complete: bool) -> dict:
+                  complete: bool, spent_s: float | None = None) -> dict:
     left = None if complete or per is None else per * (total - done) / 3600
     state = "complete" if complete else ("unfinished" if done else "not started")
     return {"step": step, "run": path.name, "state": state,
             "done": done, "of": total, "unit": unit, "s_per_unit": None if per is None else round(per, 2),
+            "hours_spent": None if spent_s is None else round(spent_s / 3600, 4),
             "hours_left": None if left is None else round(left, 2)}
 
 
@@ -693,7 +694,8 @@ def _json_or_empty(path: Path) -> dict:
 def pipeline_status():
     """Where data.mk's paper pipeline stands (``make -f data.mk paper-status``): one row per run
     of its steps, with the generations or steps done, the seconds one took so far (the
-    machine's speed and load included) and the hours left at that rate. "unfinished" is a run
+    machine's speed and load included), the hours of compute spent (summed over the sessions a
+    run spanned; one core each) and the hours left at that rate. "unfinished" is a run
     stopped between sessions, or one still running: the files cannot tell."""
     import pandas as pd
 
@@ -706,7 +708,8 @@ def pipeline_status():
         # the median generation: a paused process (SIGSTOP) counts its pause in that generation's wall_s
         per = float(table["wall_s"].median()) if len(table) else None
         complete = _json_or_empty(path / "provenance.json").get("status") == "complete" and len(table) == total
-        rows.append(_progress_row("1 evolution", path, len(table), total, "generation", per, complete))
+        rows.append(_progress_row("1 evolution", path, len(table), total, "generation", per, complete,
+                                  float(table["wall_s"].sum()) if len(table) else None))
     picked = [s for s in TARGET_SLOTS if (root / "morphologies" / f"{s}.json").exists()]  # 2. the targets
     state = "complete" if len(picked) == 3 else "partial" if picked else "not started"
     rows.append({"step": "2 targets", "run": "morphologies", "state": state,
@@ -725,13 +728,13 @@ def pipeline_status():
         done = total if complete else regen_evolve.checkpointed_generation(path) if path.is_dir() else 0
         busy = _json_or_empty(path / "provenance.json").get("generation_s_total") if complete else \
             regen_evolve.checkpointed_seconds(path)
-        step3.append((path, done, total, busy / done if busy and done else None, complete))
-    rates = {net: [per for path, _, _, per, _ in step3 if per and path.name.endswith(f"_{net}")]
+        step3.append((path, done, total, busy / done if busy and done else None, complete, busy))
+    rates = {net: [per for path, _, _, per, _, _ in step3 if per and path.name.endswith(f"_{net}")]
              for net in growth.NETWORKS}
-    for path, done, total, per, complete in step3:
+    for path, done, total, per, complete, busy in step3:
         if per is None and rates.get(path.name.rsplit("_", 1)[-1]):
             per = float(np.median(rates[path.name.rsplit("_", 1)[-1]]))
-        rows.append(_progress_row("3 regen-evolve", path, done, total, "generation", per, complete))
+        rows.append(_progress_row("3 regen-evolve", path, done, total, "generation", per, complete, busy))
     for slot in TARGET_SLOTS:  # 4. Tables 2-3's trainings
         path = root / "regen" / slot
         if not path.is_dir():
@@ -741,6 +744,7 @@ def pipeline_status():
         loss = pd.read_csv(path / "loss.csv") if (path / "loss.csv").exists() else pd.DataFrame()
         complete = (path / "eval.json").exists()  # trained and evaluated
         budget = int(_json_or_empty(path / "config.json").get("config", {}).get("steps", 0))
+        spent = float(loss["wall_s"].iloc[-1]) if len(loss) else None
         rows.append(_progress_row("4 train-regen", path, len(loss), len(loss) if complete else budget, "step",
-                                  float(loss["wall_s"].iloc[-1]) / len(loss) if len(loss) else None, complete))
+                                  spent / len(loss) if spent else None, complete, spent))
     return pd.DataFrame(rows)

@@ -333,6 +333,12 @@ def test_pipeline_status_says_how_far_each_run_got(monkeypatch, tmp_path):
     # its rate is the checkpoint's compute over the generations it holds
     assert t.loc["biped_ff", "s_per_unit"] == pytest.approx(
         round(regen_evolve.checkpointed_seconds(tmp_path / "regen_evolved" / "biped_ff") / 2, 2))
+    # the compute spent so far: the checkpoint's, the generations' wall time, the training's
+    assert t.loc["biped_ff", "hours_spent"] == pytest.approx(
+        round(regen_evolve.checkpointed_seconds(tmp_path / "regen_evolved" / "biped_ff") / 3600, 4))
+    runs = {n: pd.read_csv(tmp_path / "evolution" / n / "generations.csv") for n in ("robust_toy", "robust_done")}
+    for n, g in runs.items():
+        assert t.loc[n, "hours_spent"] == pytest.approx(round(g["wall_s"].sum() / 3600, 4)) and g["wall_s"].sum() > 0
     assert (t.loc["tripod", "state"], t.loc["tripod", "done"]) == ("complete", 10)
     # a picked target's runs not started yet are listed; with no LSTM run so far, its hours left are unknown
     assert (t.loc["biped_lstm", "state"], t.loc["biped_lstm", "done"]) == ("not started", 0)
