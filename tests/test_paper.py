@@ -248,12 +248,18 @@ def test_simulated_trajectories_travel_the_distances_of_the_metrics():
     assert trs[0].frames(3)[0] == np.searchsorted(trs[0].t, 0.01) and trs[0].frames(3)[-1] == len(trs[0].t) - 1
 
 
-def test_of_a_targets_runs_with_two_networks_the_better_one_is_shown(monkeypatch, tmp_path):
+def _biped_regen_task(monkeypatch, tmp_path):
+    """A data folder whose biped target is recorded, and the left-cut regrowth task of a toy
+    body in a 7x7x7 grid, for regen-evolve runs under ``tmp_path/regen_evolved/biped_*``."""
     monkeypatch.setenv("SOFTREGEN_DATA", str(tmp_path))
     _write_targets(tmp_path, {"biped": {"name": "biped"}})
     big = np.zeros((7, 7, 7), np.uint8)
     big[1:6, 1:6, 1:6] = train.tiny_body()
-    task = regen_evolve.start_from_body(big, "left")
+    return regen_evolve.start_from_body(big, "left")
+
+
+def test_of_a_targets_runs_with_two_networks_the_better_one_is_shown(monkeypatch, tmp_path):
+    task = _biped_regen_task(monkeypatch, tmp_path)
     matches = {}
     for net in ("ff", "lstm"):
         out = regen_evolve.run(regen_evolve.RegenEvolutionConfig.tiny(net), task, 0,
@@ -279,11 +285,7 @@ def test_a_targets_locomotion_network_is_its_evolution_runs(monkeypatch, tmp_pat
 
 
 def test_every_network_lists_unfinished_runs_with_their_checkpointed_generations(monkeypatch, tmp_path):
-    monkeypatch.setenv("SOFTREGEN_DATA", str(tmp_path))
-    _write_targets(tmp_path, {"biped": {"name": "biped"}})
-    big = np.zeros((7, 7, 7), np.uint8)
-    big[1:6, 1:6, 1:6] = train.tiny_body()
-    task = regen_evolve.start_from_body(big, "left")
+    task = _biped_regen_task(monkeypatch, tmp_path)
     root = tmp_path / "regen_evolved"
     cfg = regen_evolve.RegenEvolutionConfig.tiny  # 5 generations, a checkpoint every 2
     done = regen_evolve.run(cfg("ff"), task, 0, root / "biped_ff", progress=False)
