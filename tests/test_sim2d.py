@@ -1,0 +1,200 @@
+"""softregen.sim2d, the side-view world: its lattice, physics with known answers, and its promises.
+
+Runs are short (a tenth of a second of simulated time or less) so the file stays fast."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from softregen.materials import BONE, CELL_TYPES, MUSCLE, MUSCLE_COUNTER, SOFT
+from softregen.morphology import MorphologyError
+from softregen.sim2d import SideConfig, World, build, simulate, simulate_one
+
+G = 27.468 / 1e-3  # |gravity| in voxel sizes / s^2
+QUIET = dict(actuation_enabled=False)
+
+
+def sheet(rows):
+    """A (1, Y, X) body from rows written top row first, as one draws it."""
+    return np.array(rows[::-1], dtype=np.uint8)[None]
+
+
+def walker():
+    """A small body that walks (found among random 2x4 bodies)."""
+    return sheet([[MUSCLE, MUSCLE, SOFT, BONE],
+                  [MUSCLE_COUNTER, MUSCLE, MUSCLE, 0]])
+
+
+# --- the lattice ------------------------------------------------------------------------------
+
+def test_a_block_has_shared_corners_and_the_isotropic_spring_ratio():
+    lat = build(np.full((1, 7, 7), SOFT, np.uint8))
+    assert lat.n_nodes == 64 and len(lat.a) == 7 * 8 * 2 + 2 * 49 and lat.n_voxels == 49
+    assert lat.mass.sum() == pytest.approx(49.0)
+    k = CELL_TYPES[SOFT].youngs_modulus * 1e-3 / 1e-3  # E L per voxel mass
+    edge, y = lat.length == 1.0, lat.position[:, 1]
+    inner = edge & (y[lat.a] == y[lat.b]) & (y[lat.a] > 0) & (y[lat.a] < 7)  # horizontal edges between two voxels
+    np.testing.assert_allclose(lat.stiffness[inner], 0.75 * k)
+    np.testing.assert_allclose(lat.stiffness[~edge], 0.375 * k)  # diagonals: half an inner edge
+    assert lat.omega_max == pytest.approx(math.sqrt(9 * k))
+
+
+def test_voxels_touching_only_at_a_corner_are_not_joined():
+    lat = build(sheet([[0, SOFT], [SOFT, 0]]))
+    assert lat.n_nodes == 8 and len(lat.a) == 12
+
+
+def test_an_edge_between_two_materials_holds_both_voxels_springs_in_parallel():
+    lat = build(sheet([[SOFT, BONE]]))
+    shared = np.flatnonzero((lat.position[lat.a, 0] == 1) & (lat.position[lat.b, 0] == 1))
+    assert len(shared) == 1
+    e = lambda t: CELL_TYPES[t].youngs_modulus  # noqa: E731
+    assert lat.stiffness[shared[0]] == pytest.approx(0.375 * (e(SOFT) + e(BONE)))
+
+
+def test_a_muscle_shares_its_springs_stiffness_by_phase():
+    lat = build(sheet([[MUSCLE, SOFT, MUSCLE_COUNTER]]))
+    np.testing.assert_allclose(lat.share.sum(axis=1), 1.0)
+    np.testing.assert_allclose(lat.cte, [0.0, -0.01, 0.01])
+    half = lat.rest_length([1.0, 0.5, 1.0])  # only the counter-phase muscle (cte -0.01), the rightmost, at half size
+    x = lat.position[:, 0]
+    lo, hi = np.minimum(x[lat.a], x[lat.b]), np.maximum(x[lat.a], x[lat.b])
+    own = lo >= 2  # the rightmost voxel's springs; its left edge (x = 2) it shares with the soft voxel
+    right = own & (hi == 3)
+    np.testing.assert_allclose(half[right], 0.5 * lat.length[right])
+    shared = own & (hi == 2)
+    np.testing.assert_allclose(half[shared], 0.75)  # equal stiffness in parallel: the mean rest length
+    np.testing.assert_allclose(half[~own], lat.length[~own])
+
+
+def test_a_three_dimensional_body_is_refused_by_name():
+    with pytest.raises(MorphologyError, match="flat sheets"):
+        simulate([np.ones((2, 2, 2), np.uint8)])
+
+
+@pytest.mark.parametrize("bad", [dict(dt_frac=0.0), dict(dt_frac=1.5), dict(sim_time=0.0), dict(node_radius=0.6),
+                                 dict(solver_iterations=0), dict(friction=-1.0), dict(gravity=float("nan"))])
+def test_bad_settings_are_refused(bad):
+    with pytest.raises(ValueError, match="SideConfig"):
+        SideConfig.side_2d(**bad)
+
+
+def test_bad_worker_counts_are_refused():
+    with pytest.raises(ValueError, match="workers"):
+        simulate([walker()], workers=0)
+
+
+# --- physics with known answers -----------------------------------------------------------------
+
+def _settled(m, **settings):
+    world = World(build(m), SideConfig.side_2d(**QUIET, **settings))
+    world.step(math.ceil(0.06 / world.dt))
+    return world
+
+
+@pytest.mark.parametrize("rows", [[[SOFT] * 5] * 3, [[MUSCLE, BONE, MUSCLE_COUNTER], [SOFT, SOFT, SOFT]]])
+def test_a_resting_block_carries_its_weight(rows):
+    world = _settled(sheet(rows))
+    assert world.floor_force() == pytest.approx(world.lattice.mass.sum() * G, rel=0.01)
+
+
+def test_a_resting_block_sags_as_linear_elasticity_says():
+    """Each corner's sag under the block's own weight against the linear solve K u = f with
+    the floor corners held (friction keeps them from sliding)."""
+    m = sheet([[SOFT] * 3] * 2)
+    world = _settled(m)
+    lat = world.lattice
+    pos, _ = world.state()
+    sag = pos - lat.position
+    n = lat.n_nodes
+    K = np.zeros((2 * n, 2 * n))
+    for a, b, k in zip(lat.a, lat.b, lat.stiffness):
+        e = (lat.position[b] - lat.position[a]) / np.linalg.norm(lat.position[b] - lat.position[a])
+        kk = k * np.outer(e, e)
+        for i, j, sign in ((a, a, 1), (b, b, 1), (a, b, -1), (b, a, -1)):
+            K[2 * i:2 * i + 2, 2 * j:2 * j + 2] += sign * kk
+    f = np.zeros(2 * n)
+    f[1::2] = -lat.mass * G
+    free = np.flatnonzero(np.repeat(lat.position[:, 1] > 0, 2))
+    u = np.zeros(2 * n)
+    u[free] = np.linalg.solve(K[np.ix_(free, free)], f[free])
+    floor = lat.position[:, 1] == 0
+    sink = sag[floor, 1].mean()  # the floor corners settle within pymunk's contact slop
+    assert abs(sink) < 1e-3
+    np.testing.assert_allclose(sag[~floor, 1] - sink, u[1::2][~floor], rtol=0.02)
+
+
+def test_without_actuation_the_energy_never_grows():
+    m = sheet([[SOFT, BONE, SOFT], [SOFT, SOFT, SOFT], [SOFT, SOFT, SOFT], [0, 0, 0]])  # dropped from a voxel up
+    world = World(build(m), SideConfig.side_2d(**QUIET))
+    energy = [world.energy()]
+    for _ in range(150):
+        world.step(10)
+        energy.append(world.energy())
+    rise = np.diff(energy)
+    assert rise.max() <= 1e-9 * energy[0]  # rounding only
+    assert energy[-1] < 0.8 * energy[0]  # the landing, the bond damping and friction take energy out
+
+
+def _edge_lengths(world, t):
+    world.step(math.ceil(t / world.dt) - world.steps)
+    lat = world.lattice
+    return world.spring_lengths()[lat.length == 1.0]
+
+
+@pytest.mark.parametrize("muscle, quarter", [(MUSCLE, 3), (MUSCLE_COUNTER, 1)])
+def test_muscles_contract_by_the_papers_14_percent_in_and_out_of_phase(muscle, quarter):
+    """Rest size 1 + CTE * 14 sin(2 pi t / 25 ms), never above nominal: the in-phase muscle (CTE
+    +0.01) is smallest at three quarters of a cycle, the counter-phase one at a quarter; half a
+    cycle later each is back at full size. 40 Hz is far below the voxel's own frequencies, so
+    the voxel follows its rest size."""
+    cfg = SideConfig.side_2d(settle_time=0.05, gravity_enabled=False, floor_enabled=False)
+    world = World(build(sheet([[muscle]])), cfg)
+    period = cfg.temp_period
+    smallest = _edge_lengths(world, 0.05 + quarter * period / 4)
+    np.testing.assert_allclose(smallest, 0.86, rtol=0.01)
+    full = _edge_lengths(world, 0.05 + period + (quarter + 2) % 4 * period / 4)
+    np.testing.assert_allclose(full, 1.0, rtol=0.002)
+
+
+def test_a_body_without_muscles_does_not_travel():
+    res = simulate([sheet([[SOFT, BONE, SOFT], [BONE, 0, BONE]])], SideConfig.side_2d(sim_time=0.1), workers=1)
+    assert not res.diverged[0] and res.distance[0] < 1e-3
+
+
+def test_a_walker_walks():
+    res = simulate([walker()], SideConfig.side_2d(sim_time=0.2), workers=1)
+    assert not res.diverged[0] and res.distance[0] > 0.5
+    assert res.steps[0] == math.ceil(0.2 / res.dt[0] - 1e-9)
+
+
+# --- promises -------------------------------------------------------------------------------------
+
+def test_the_same_body_gives_the_same_distance_whatever_the_batch_and_workers():
+    other = sheet([[MUSCLE_COUNTER, SOFT, MUSCLE], [SOFT, 0, SOFT]])
+    cfg = SideConfig.side_2d(sim_time=0.08)
+    one = simulate([walker(), other], cfg, workers=1)
+    again = simulate([walker(), other], cfg, workers=1)
+    np.testing.assert_array_equal(one.distance, again.distance)
+    np.testing.assert_array_equal(simulate([other, walker()], cfg, workers=2).distance, one.distance[::-1])
+
+
+def test_empty_lone_and_disconnected_bodies_give_results():
+    bodies = [np.zeros((1, 3, 3), np.uint8), sheet([[MUSCLE]]), sheet([[MUSCLE, 0, MUSCLE_COUNTER], [SOFT, 0, BONE]])]
+    res = simulate(bodies, SideConfig.side_2d(sim_time=0.08), workers=1)
+    assert res.steps[0] == 0 and res.distance[0] == 0 and res.fitness[0] == 0 and res.voxels[0] == 0
+    assert (res.steps[1:] > 0).all() and np.isfinite(res.distance).all() and not res.diverged.any()
+    assert list(res.voxels) == [0, 1, 4]
+
+
+def test_a_trajectory_holds_every_corner_and_the_quads_that_draw_each_voxel():
+    cfg = SideConfig.side_2d(sim_time=0.02, record_every=50)
+    out = simulate_one(walker(), cfg)
+    tr = out["trajectory"]
+    assert tr["pos"].shape == (len(tr["t"]), 14, 2) and tr["quads"].shape == (7, 4)
+    assert tr["t"][0] == 0 and tr["t"][-1] == pytest.approx(out["steps"] * out["dt"])
+    np.testing.assert_array_equal(np.sort(tr["cell_type"]), [SOFT, BONE, MUSCLE, MUSCLE, MUSCLE, MUSCLE, MUSCLE_COUNTER])
+    assert tr["pos"][0, :, 1].min() == 0.0  # corners start on their lattice heights, the floor at y = 0
