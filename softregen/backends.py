@@ -61,6 +61,7 @@ def _as_bodies(morphologies) -> np.ndarray:
     return bodies.astype(np.uint8, copy=False)
 
 
+WORLDS = ("floor", "side")  # the paper's (softregen.sim: sheets on Voxelyze's floor) and the side view (softregen.sim2d)
 ENSEMBLE_DT_STEP = 0.005  # time-step fraction between successive members of a fitness ensemble
 MAX_ENSEMBLE = 20
 REDUCTIONS = {"median": np.median, "min": np.min, "mean": np.mean}
@@ -70,7 +71,9 @@ class SimulatorFitness:
     """The paper's fitness, from ``softregen.sim`` at the paper's 2D or 3D settings.
 
     Empty bodies are not simulated (fitness 0). ``sim_overrides`` change SimConfig fields,
-    e.g. ``{"sim_time": 0.2}`` for a short toy run.
+    e.g. ``{"sim_time": 0.2}`` for a short toy run. ``world="side"`` stands 2D bodies up in
+    the side-view world of ``softregen.sim2d`` (SideConfig.side_2d and its fields) instead of
+    laying them on the paper's floor.
 
     ``ensemble`` > 1 simulates each body that many times, member ``k`` with the time-step
     fraction lowered by ``k * ENSEMBLE_DT_STEP`` (0.9, 0.895, 0.89, ...: the same physics,
@@ -86,9 +89,13 @@ class SimulatorFitness:
     name = "simulator"
 
     def __init__(self, dim: int, sim_overrides: dict | None = None, *, ensemble: int = 1,
-                 reduce: str = "median"):
+                 reduce: str = "median", world: str = "floor"):
         if dim not in (2, 3):
             raise ValueError(f"dim must be 2 or 3, got {dim!r}")
+        if world not in WORLDS:
+            raise ValueError(f"world must be one of {', '.join(WORLDS)}, got {world!r}")
+        if world == "side" and dim != 2:
+            raise ValueError("the side-view world takes 2D bodies only (dim 2)")
         if int(ensemble) != ensemble or not 1 <= ensemble <= MAX_ENSEMBLE:
             raise ValueError(f"fitness ensemble must be an int from 1 to {MAX_ENSEMBLE}, got {ensemble!r}")
         if reduce not in REDUCTIONS:
@@ -96,20 +103,33 @@ class SimulatorFitness:
         self.dim = dim
         self.sim_overrides = dict(sim_overrides or {})
         self.ensemble, self.reduce = int(ensemble), reduce
+        self.world = world
+        self.sim_config()  # refuse overrides the world's config does not take, now
 
     def describe(self) -> dict:
         d = {"name": self.name, "dim": self.dim, "sim_overrides": self.sim_overrides}
+        if self.world != "floor":  # the paper's world: config.json of its runs stays as it was
+            d["world"] = self.world
         if self.ensemble > 1:
             d.update(ensemble=self.ensemble, reduce=self.reduce,
                      dt_frac=[self.sim_config(k).dt_frac for k in range(self.ensemble)])
         return d
 
     def sim_config(self, member: int = 0):
-        """The SimConfig of ensemble member ``member`` (0: the paper's settings)."""
-        from .sim import SimConfig
+        """The SimConfig (SideConfig in the side-view world) of ensemble member ``member`` (0: the
+        preset's settings)."""
+        if self.world == "side":
+            from .sim2d import SideConfig
 
-        base = SimConfig.paper_3d if self.dim == 3 else SimConfig.paper_2d
-        config = base(**self.sim_overrides)
+            base = SideConfig.side_2d
+        else:
+            from .sim import SimConfig
+
+            base = SimConfig.paper_3d if self.dim == 3 else SimConfig.paper_2d
+        try:
+            config = base(**self.sim_overrides)
+        except TypeError as e:
+            raise ValueError(f"the {self.world} world's simulator does not take these settings: {e}") from None
         if member == 0:
             return config
         return base(**{**self.sim_overrides, "dt_frac": round(config.dt_frac - member * ENSEMBLE_DT_STEP, 6)})
@@ -120,7 +140,10 @@ class SimulatorFitness:
         alive = np.flatnonzero(bodies.reshape(len(bodies), -1).any(axis=1))
         if len(alive) == 0:
             return out
-        from .sim import simulate
+        if self.world == "side":
+            from .sim2d import simulate
+        else:
+            from .sim import simulate
 
         runs = [simulate([bodies[i] for i in alive], self.sim_config(k)) for k in range(self.ensemble)]
         reduce = REDUCTIONS[self.reduce]

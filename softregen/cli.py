@@ -97,6 +97,9 @@ def _add_evolve(sub):
     p.add_argument("--sim-precision", choices=("f64", "f32"), default="f64",
                    help="the simulator's engine: f64, the reference (default), or f32, faster with "
                         "the same physics (bench/sim_fidelity.py gives its agreement)")
+    p.add_argument("--world", choices=("floor", "side"), default="floor",
+                   help="floor: the paper's, 2D sheets lying on Voxelyze's floor (softregen.sim, the default); "
+                        "side: 2D bodies standing in a vertical plane (softregen.sim2d, --dim 2 only)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_evolve)
 
@@ -115,7 +118,7 @@ def _cmd_evolve(args):
             settle_early=not args.full_settle, empty_fitness=args.empty_fitness,
             fitness_ensemble=3 if args.fitness_rescore and args.fitness_ensemble == 1 else args.fitness_ensemble,
             fitness_reduce=args.fitness_reduce, fitness_rescore=args.fitness_rescore,
-            sim_precision=args.sim_precision)
+            sim_precision=args.sim_precision, world=args.world)
     except ValueError as e:
         raise UserError(str(e)) from None
     try:
@@ -461,7 +464,8 @@ def _regrow_all(args, model, payload):
 
 def _add_regen_evolve(sub):
     p = sub.add_parser("regen-evolve", help="evolve a second growth NCA that regrows a damaged body (Table 1)")
-    p.add_argument("target", metavar="TARGET", help="7x7x7 .vxa/.npy morphology or FILE.json#ROBOT_ID")
+    p.add_argument("target", metavar="TARGET", help="7x7x7 (or a 2D 1x7x7 sheet's) .vxa/.npy morphology "
+                                                     "or FILE.json#ROBOT_ID")
     p.add_argument("--out", required=True, metavar="DIR", help="run folder (resumes if it holds a checkpoint)")
     p.add_argument("--network", choices=("ff", "lstm"), default="ff")
     p.add_argument("--damage", default="left", help="side removed before regrowth (default left, as the paper)")
@@ -476,8 +480,10 @@ def _add_regen_evolve(sub):
     p.add_argument("--tiny", action="store_true", help="toy settings (tests, SCALE=tiny notebooks)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--locomotion", action="store_true",
-                   help="also simulate the original, damaged and regrown bodies (paper 3D settings) "
-                        "into DIR/locomotion.json")
+                   help="also simulate the original, damaged and regrown bodies (the paper's settings for "
+                        "the body's dimension) into DIR/locomotion.json")
+    p.add_argument("--world", choices=("floor", "side"), default="floor",
+                   help="where --locomotion walks a 2D sheet: floor (the paper's, default) or side (softregen.sim2d)")
     p.set_defaults(func=_cmd_regen_evolve)
 
 
@@ -493,8 +499,8 @@ def _regen_task(args, m, damage_kind: str):
         genome, gcfg, _ = evolve.load_genome(args.grown_by)
     except FileNotFoundError as e:
         raise UserError(str(e)) from None
-    if gcfg.dim != 3:
-        raise UserError(f"{args.grown_by}: a {gcfg.dim}D growth genome; the regeneration NCA regrows 3D bodies")
+    if gcfg.dim != (2 if m.shape[0] == 1 else 3):
+        raise UserError(f"{args.grown_by}: a {gcfg.dim}D growth genome for the {m.shape} body {args.target}")
     task = regen_evolve.start_from_growth(genome, gcfg, damage_kind)
     if not np.array_equal(task.target, m):
         raise UserError(f"{args.grown_by} grows a body other than {args.target} "
@@ -508,15 +514,18 @@ def _cmd_regen_evolve(args):
     m = morphology.load(args.target)
     if args.largest_component:
         m = morphology.largest_component(m)
-    if m.shape != (7, 7, 7):
-        raise UserError(f"{args.target}: the regeneration NCA regrows 7x7x7 bodies, got shape {m.shape}")
+    if m.shape not in ((7, 7, 7), (1, 7, 7)):
+        raise UserError(f"{args.target}: the regeneration NCA regrows 7x7x7 bodies or 1x7x7 sheets, got shape {m.shape}")
+    dim = 2 if m.shape[0] == 1 else 3
+    if args.world == "side" and dim != 2:
+        raise UserError("--world side walks 2D sheets only; this target is 7x7x7")
     try:
         if args.tiny:
-            cfg = regen_evolve.RegenEvolutionConfig.tiny(args.network, damage=args.damage)
+            cfg = regen_evolve.RegenEvolutionConfig.tiny(args.network, damage=args.damage, dim=dim)
         else:
             t = max(1, round(0.2 * args.population))
             cfg = regen_evolve.RegenEvolutionConfig.paper(
-                args.network, damage=args.damage, population=args.population,
+                args.network, damage=args.damage, dim=dim, population=args.population,
                 generations=args.generations, truncation=t, elitism=min(t, args.population - 1))
         task = _regen_task(args, m, cfg.damage)
         out = regen_evolve.run(cfg, task, args.seed, args.out, progress=not args.quiet,
@@ -534,8 +543,11 @@ def _cmd_regen_evolve(args):
     if args.locomotion:
         from . import metrics, provenance
         from .sim import SimConfig
+        from .sim2d import SideConfig
 
-        cfg = SimConfig.paper_3d(sim_time=0.06, settle_time=0.01) if args.tiny else SimConfig.paper_3d()
+        tiny = dict(sim_time=0.06, settle_time=0.01) if args.tiny else {}
+        cfg = (SideConfig.side_2d(**tiny) if args.world == "side" else
+               SimConfig.paper_3d(**tiny) if dim == 3 else SimConfig.paper_2d(**tiny))
         loc = metrics.locomotion_recovery(res["target"], res["start_types"], res["regrown"], cfg)
         provenance.atomic_write_json(Path(out) / "locomotion.json", provenance.record(cfg, None, **loc))
         row.update(loc)
@@ -546,32 +558,68 @@ def _cmd_regen_evolve(args):
 # --- simulate -------------------------------------------------------------------------------
 
 def _add_simulate(sub):
-    p = sub.add_parser("simulate", help="simulate robots with the paper's Voxelyze physics (softregen.sim)")
+    p = sub.add_parser("simulate", help="simulate robots with the paper's Voxelyze physics (softregen.sim) "
+                                        "or standing in the side-view world (softregen.sim2d)")
     p.add_argument("robots", nargs="+", metavar="ROBOT", help=".vxa/.npy morphology or FILE.json#ROBOT_ID")
-    p.add_argument("--preset", choices=["auto", "paper-3d", "paper-2d"], default="auto",
-                   help="paper settings; auto: paper-2d for (1, Y, X) sheets, paper-3d otherwise")
+    p.add_argument("--world", choices=("floor", "side"), default="floor",
+                   help="floor: the paper's world (default); side: (1, Y, X) sheets stood up, y as height")
+    p.add_argument("--preset", choices=["auto", "paper-3d", "paper-2d", "side-2d"], default="auto",
+                   help="auto: paper-2d for (1, Y, X) sheets and paper-3d otherwise on the floor, side-2d in the side view")
     p.add_argument("--sim-time", type=float, default=None, help="override the simulated time (s)")
-    p.add_argument("--settle-early", action="store_true", help="end settling once a body is at rest")
-    p.add_argument("--gif", type=Path, default=None, metavar="DIR",
-                   help="write DIR/<robot>.gif of each run: the body's skin walking, as softregen view draws it")
+    p.add_argument("--settle-early", action="store_true", help="end settling once a body is at rest (floor world)")
+    p.add_argument("--gif", type=Path, default=None, metavar="PATH",
+                   help="an animated GIF of each run: DIR/<robot>.gif, or PATH.gif for a single robot; the "
+                        "body's skin walking as softregen view draws it (floor), or the body from the side (side)")
     p.add_argument("--json", action="store_true", help="one JSON object per robot")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_simulate)
 
 
-def _cmd_simulate(args):
-    from . import morphology
-    from .sim import SimConfig, simulate
+SIDE_GIF_EVERY = 40  # side-view steps per recorded frame (about 4 ms: 75 frames in a 0.3 s run)
 
-    bodies = [morphology.load(path) for path in args.robots]
-    overrides = {"settle_early": args.settle_early}
-    if args.sim_time is not None:
-        overrides["sim_time"] = args.sim_time
+
+def _simulate_config(name: str, args, side: bool):
+    from .sim import SimConfig
+    from .sim2d import SideConfig
+
+    overrides = {} if args.sim_time is None else {"sim_time": args.sim_time}
+    if side:
+        if args.gif:
+            overrides["record_every"] = SIDE_GIF_EVERY
+        return SideConfig.preset(name, **overrides)
+    overrides["settle_early"] = args.settle_early
     if args.gif:
         overrides["record_every"] = 100
+    return SimConfig.preset(name, **overrides)
+
+
+def _gif_path(args, path: str) -> Path:
+    if args.gif.suffix.lower() == ".gif":
+        args.gif.parent.mkdir(parents=True, exist_ok=True)
+        return args.gif
+    args.gif.mkdir(parents=True, exist_ok=True)
+    return args.gif / f"{path.split('#')[-1] if '#' in path else Path(path).stem}.gif"
+
+
+def _cmd_simulate(args):
+    from . import morphology, sim, sim2d
+
+    side = args.world == "side"
+    if args.preset != "auto" and (args.preset == "side-2d") != side:
+        raise UserError(f"--preset {args.preset} belongs to the {'side' if args.preset == 'side-2d' else 'floor'} "
+                        f"world; add --world {'side' if args.preset == 'side-2d' else 'floor'} or drop --preset")
+    if side and args.settle_early:
+        raise UserError("--settle-early applies to the floor world only")
+    if args.gif and args.gif.suffix.lower() == ".gif" and len(args.robots) != 1:
+        raise UserError(f"--gif {args.gif} names one file, for {len(args.robots)} robots: give a folder instead")
+    bodies = [morphology.load(path) for path in args.robots]
     groups = {}  # one batch per preset
     for i, m in enumerate(bodies):
-        name = args.preset if args.preset != "auto" else ("paper-2d" if m.shape[0] == 1 else "paper-3d")
+        if side and m.shape[0] != 1:
+            raise UserError(f"{args.robots[i]}: the side-view world takes flat sheets of shape (1, Y, X), "
+                            f"got shape {m.shape}")
+        name = args.preset if args.preset != "auto" else (
+            "side-2d" if side else "paper-2d" if m.shape[0] == 1 else "paper-3d")
         groups.setdefault(name, []).append(i)
     rows = [None] * len(bodies)
     from tqdm.auto import tqdm
@@ -579,11 +627,11 @@ def _cmd_simulate(args):
     bar = tqdm(total=len(bodies), unit="robot", disable=args.quiet, file=sys.stderr, leave=False)
     for name, idx in groups.items():
         try:
-            config = SimConfig.preset(name, **overrides)
+            config = _simulate_config(name, args, side)
         except ValueError as e:
             raise UserError(str(e)) from None
         bar.set_description(f"{name}: {len(idx)} robots in one batch")
-        res = simulate([bodies[i] for i in idx], config)
+        res = (sim2d.simulate if side else sim.simulate)([bodies[i] for i in idx], config)
         bar.update(len(idx))
         bar.refresh()  # a batch can finish within tqdm's redraw interval: show its count anyway
         for k, i in enumerate(idx):
@@ -593,11 +641,15 @@ def _cmd_simulate(args):
             if args.gif and res.voxels[k]:
                 from . import render
 
-                args.gif.mkdir(parents=True, exist_ok=True)
                 tr, path = res.trajectory[k], args.robots[i]
                 stem = path.split("#")[-1] if "#" in path else Path(path).stem
-                rows[i]["gif"] = str(render.locomotion_gif(args.gif / f"{stem}.gif", bodies[i], tr["pos"], tr["t"],
-                                                           settle_time=config.settle_time, title=stem))
+                out = _gif_path(args, path)
+                if side:
+                    render.side_view_gif(out, tr, settle_time=config.settle_time, title=stem)
+                else:
+                    render.locomotion_gif(out, bodies[i], tr["pos"], tr["t"], settle_time=config.settle_time,
+                                          title=stem)
+                rows[i]["gif"] = str(out)
     bar.close()
     for row in rows:
         print(json.dumps(row) if args.json else

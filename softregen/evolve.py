@@ -50,7 +50,7 @@ from pathlib import Path
 import numpy as np
 
 from . import ga, growth, provenance
-from .backends import Evaluation, LocalBackend, make_fitness
+from .backends import WORLDS, Evaluation, LocalBackend, make_fitness
 
 TRUNCATION_FRACTION = 0.2  # top 20 % become parents (paper, 3D; our choice for 2D)
 TIMING_COLUMNS = ("grow_s", "eval_s", "wall_s")  # the only columns that differ between reruns
@@ -78,6 +78,7 @@ class EvolutionConfig:
     fitness_reduce: str = "median"  # simulator only: how an ensemble's runs make the fitness (median, min, mean)
     fitness_rescore: float = 0.0  # simulator only: rescore only the top fraction by the whole ensemble (0: every body)
     sim_precision: str = "f64"  # simulator only: SimConfig.precision, "f64" (the reference) or "f32" (faster)
+    world: str = "floor"  # simulator only: "floor" (the paper's: sheets on Voxelyze's floor) or "side" (softregen.sim2d, 2D)
 
     def __post_init__(self):
         growth.GrowthConfig.paper(self.dim, self.network)  # validates dim and network
@@ -98,6 +99,17 @@ class EvolutionConfig:
             raise ValueError(f"sim_precision must be 'f64' or 'f32', got {self.sim_precision!r}")
         if self.sim_precision != "f64" and self.fitness != "simulator":
             raise ValueError("sim_precision applies to the simulator fitness only")
+        if self.world not in WORLDS:
+            raise ValueError(f"world must be one of {', '.join(WORLDS)}, got {self.world!r}")
+        if self.world == "side":
+            if self.fitness != "simulator":
+                raise ValueError("world applies to the simulator fitness only")
+            if self.dim != 2:
+                raise ValueError("the side-view world takes 2D bodies only (dim 2)")
+            if self.sim_precision != "f64":
+                raise ValueError("sim_precision is a setting of the paper's floor world (softregen.sim) only")
+            if not self.settle_early:
+                raise ValueError("the full settle (settle_early=False) is a setting of the paper's floor world only")
 
     @staticmethod
     def _selection(dim: int, population: int) -> tuple[int, int]:
@@ -160,11 +172,16 @@ class EvolutionConfig:
             return make_fitness("stand-in", self.dim)
         ensemble = 1 if self.fitness_rescore else self.fitness_ensemble
         return make_fitness("simulator", self.dim, sim_overrides=self._sim_overrides(), ensemble=ensemble,
-                            reduce=self.fitness_reduce)
+                            reduce=self.fitness_reduce, **self._world())
+
+    def _world(self) -> dict:
+        return {} if self.world == "floor" else {"world": self.world}
 
     def _sim_overrides(self) -> dict:
         overrides = {k: v for k, v in (("sim_time", self.sim_time), ("settle_time", self.settle_time))
                      if v is not None}
+        if self.world == "side":  # the side-view world has no settling shortcut and one engine
+            return overrides
         overrides["settle_early"] = self.settle_early
         if self.sim_precision != "f64":  # the reference engine's runs keep the overrides they had
             overrides["precision"] = self.sim_precision
@@ -176,9 +193,10 @@ class EvolutionConfig:
         if not self.fitness_rescore:
             return []
         full = make_fitness("simulator", self.dim, sim_overrides=self._sim_overrides(),
-                            ensemble=self.fitness_ensemble, reduce=self.fitness_reduce)
+                            ensemble=self.fitness_ensemble, reduce=self.fitness_reduce, **self._world())
         return [make_fitness("simulator", self.dim, sim_overrides={
-            **self._sim_overrides(), "dt_frac": full.sim_config(k).dt_frac}) for k in range(1, self.fitness_ensemble)]
+            **self._sim_overrides(), "dt_frac": full.sim_config(k).dt_frac}, **self._world())
+            for k in range(1, self.fitness_ensemble)]
 
     def rescore_count(self) -> int:
         """How many top-ranked individuals must hold a rescored fitness (0: no rescoring)."""
@@ -189,7 +207,7 @@ class EvolutionConfig:
         d = self.make_fitness().describe()
         if self.fitness_rescore:
             full = make_fitness("simulator", self.dim, sim_overrides=self._sim_overrides(),
-                                ensemble=self.fitness_ensemble, reduce=self.fitness_reduce)
+                                ensemble=self.fitness_ensemble, reduce=self.fitness_reduce, **self._world())
             d["rescore"] = {
                 "fraction": self.fitness_rescore, "top": self.rescore_count(), "runs": self.fitness_ensemble,
                 "reduce": self.fitness_reduce,

@@ -33,12 +33,16 @@ def sim_available() -> bool:
 
 
 def distances(bodies, config=None) -> list[float]:
-    """Simulated travel distance (voxel lengths) of each body; empty bodies travel 0."""
+    """Simulated travel distance (voxel lengths) of each body; empty bodies travel 0. A
+    ``softregen.sim2d.SideConfig`` walks (1, Y, X) sheets in the side-view world instead."""
     if not sim_available():
         raise ImportError("softregen.sim is not available: locomotion needs the simulator "
                           "(softregen.sim.simulate, SimConfig.paper_3d())")
     from .sim import SimConfig, simulate
+    from .sim2d import SideConfig
 
+    if isinstance(config, SideConfig):
+        from .sim2d import simulate
     bodies = morphology.validate_batch(bodies, name="bodies")
     config = SimConfig.paper_3d() if config is None else config
     out = [0.0] * len(bodies)

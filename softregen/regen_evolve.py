@@ -41,6 +41,7 @@ class RegenEvolutionConfig:
     """One evolutionary-regeneration experiment; presets ``paper`` and ``tiny``."""
 
     network: str = "ff"  # the regeneration NCA's update network: "ff" or "lstm"
+    dim: int = 3  # 3: the paper's 7x7x7 bodies; 2: 7x7 sheets (the paper's 2D growth, e.g. side-view walkers)
     population: int = 1000  # individuals per generation (paper: 1000)
     generations: int = 1000  # generations (paper: 1000)
     truncation: int = 200  # parents are the top T (paper: top 20 %)
@@ -52,7 +53,7 @@ class RegenEvolutionConfig:
     checkpoint_every: int = 20  # generations between checkpoints (a checkpoint holds the population)
 
     def __post_init__(self):
-        self.growth_config()  # validates network and steps
+        self.growth_config()  # validates network, dim and steps
         self.ga_params()
         if self.damage not in damage.CUTS:
             raise ValueError(f"unknown damage {self.damage!r}; choose one of {', '.join(damage.CUTS)}")
@@ -75,7 +76,7 @@ class RegenEvolutionConfig:
                            elitism=self.elitism, sigma=self.sigma, init_scale=self.init_scale)
 
     def growth_config(self) -> growth.GrowthConfig:
-        return replace(growth.GrowthConfig.paper(3, self.network), steps=self.steps, prune_unattached=False)
+        return replace(growth.GrowthConfig.paper(self.dim, self.network), steps=self.steps, prune_unattached=False)
 
     @classmethod
     def from_dict(cls, d: dict) -> "RegenEvolutionConfig":
@@ -89,13 +90,16 @@ class RegenEvolutionConfig:
 class RegenTask:
     """What to regrow: the original body, and the damaged state regrowth starts from."""
 
-    target: np.ndarray  # (7, 7, 7) uint8: the original morphology
-    start_types: np.ndarray  # (7, 7, 7) uint8: the damaged body
-    start_alpha: np.ndarray  # (7, 7, 7) float32: its alphas (0 in the removed cells)
+    target: np.ndarray  # (7, 7, 7) uint8 (a 2D sheet: (1, 7, 7)): the original morphology
+    start_types: np.ndarray  # the damaged body, of the target's shape
+    start_alpha: np.ndarray  # float32: its alphas (0 in the removed cells)
 
     @property
     def grid_cells(self) -> int:
-        """Cells of the whole growth grid (9^3 = 729 for a 7^3 body with its border)."""
+        """Cells of the whole growth grid: 9^3 = 729 for a 7^3 body with its border; a 2D sheet's
+        7x7 grid has no border (49)."""
+        if self.target.shape[0] == 1:
+            return int(self.target.size)
         return int(np.prod([s + 2 for s in self.target.shape]))
 
 
@@ -118,13 +122,15 @@ def start_from_growth(genome, gcfg: growth.GrowthConfig, kind: str = "left") -> 
 
 
 def regrow(genomes, config: RegenEvolutionConfig, task: RegenTask) -> np.ndarray:
-    """(P, 7, 7, 7) bodies regrown by each regeneration genome from the task's damaged start."""
+    """(P, 7, 7, 7) (2D: (P, 1, 7, 7)) bodies regrown by each regeneration genome from the task's damaged start."""
     return growth.grow(genomes, config.growth_config(), threads=1,
                        start=(task.start_types, task.start_alpha)).morphology
 
 
 def matches(bodies: np.ndarray, task: RegenTask) -> np.ndarray:
-    """Fitness: cells of the whole growth grid whose type matches the target (max 729)."""
+    """Fitness: cells of the whole growth grid whose type matches the target (max 729; 49 in 2D)."""
+    if bodies.shape[1:] != task.target.shape:
+        raise ValueError(f"regrown bodies of shape {bodies.shape[1:]} for a target of shape {task.target.shape}")
     border = task.grid_cells - task.target.size  # never updated, empty in both
     flat = bodies.reshape(len(bodies), -1)
     return border + (flat == task.target.reshape(1, -1)).sum(axis=1)
@@ -224,6 +230,8 @@ def run(config: RegenEvolutionConfig, task: RegenTask, seed: int, out, *, progre
     prov = json.loads(prov_path.read_text()) if prov_path.exists() else provenance.record(config, seed)
     if (out / "config.json").exists():
         old = json.loads((out / "config.json").read_text())
+        if isinstance(old.get("config"), dict):  # fields added since the run began take their defaults
+            old["config"] = {**asdict(RegenEvolutionConfig()), **old["config"]}
         # The generation count alone may change while the run is unfinished: generation g's
         # population depends only on the seed and earlier fitness, so a run cut short or
         # extended from a checkpoint ends exactly as one started with that count.

@@ -379,14 +379,14 @@ def _save_gif(path, images, fps: int):
     return path
 
 
-def _render_frames(draw, n, *, size, dpi):
+def _render_frames(draw, n, *, size, dpi, projection: str | None = "3d"):
     import matplotlib
 
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
     fig = plt.figure(figsize=size, dpi=dpi)
-    ax = fig.add_axes((0, 0, 1, 1), projection="3d")
+    ax = fig.add_axes((0, 0, 1, 1), projection=projection)
     images = []
     try:
         for f in range(n):
@@ -450,3 +450,68 @@ def regrowth_gif(path, states, labels, *, fps: int = 6, size=(3.6, 3.2), dpi: in
         _draw_skin(ax, meshes[f].vertices[0], meshes[f], (x / 2, y / 2), half, z + 0.5, labels[f], elev, azim)
 
     return _save_gif(path, _render_frames(draw, len(order), size=size, dpi=dpi), fps)
+
+
+# --- the side-view world (softregen.sim2d) ------------------------------------------------------
+
+def side_frame(ax, pos, quads, cell_type, *, xlim=None, top: float | None = None, caption: str = "",
+               ground: bool = True):
+    """One frame of a side-view body: each voxel the quadrilateral of its four corners
+    (``pos`` (corners, 2), ``quads`` (voxels, 4), as ``softregen.sim2d`` records them) in the
+    paper's colours, over a floor hatched every voxel length so that motion shows."""
+    from matplotlib.collections import PolyCollection
+
+    pos = np.asarray(pos, float)
+    colours = colour_table()[np.asarray(cell_type, dtype=np.int64)]
+    ax.add_collection(PolyCollection(pos[np.asarray(quads)], facecolors=colours, edgecolors=(0.15, 0.15, 0.15, 0.6),
+                                     linewidths=0.5))
+    if xlim is None:
+        xlim = (pos[:, 0].min() - 1.0, pos[:, 0].max() + 1.0) if len(pos) else (-1.0, 1.0)
+    top = top if top is not None else (max(float(pos[:, 1].max()), 1.0) + 1.0 if len(pos) else 2.0)
+    if ground:
+        ax.axhspan(-0.6, 0.0, color=(0.85, 0.85, 0.85), zorder=0)
+        for x in np.arange(np.floor(xlim[0]), np.ceil(xlim[1]) + 1):
+            ax.plot([x, x - 0.4], [0.0, -0.5], color=(0.55, 0.55, 0.55), lw=0.6, zorder=0)
+    ax.set_xlim(*xlim)
+    ax.set_ylim(-0.6, top)
+    ax.set_aspect("equal")
+    ax.set_axis_off()
+    if caption:
+        ax.set_title(caption, fontsize=8)
+
+
+def side_travelled(times, pos, settle_time: float) -> np.ndarray:
+    """(F,) distance along the floor of the corners' mean from the last frame before
+    ``settle_time``; 0 while settling (the simulator's own distance weighs each corner by its mass)."""
+    t = np.asarray(times, float)
+    x = np.asarray(pos, float)[:, :, 0].mean(axis=1)
+    ref = x[max(int(np.searchsorted(t, settle_time, side="right")) - 1, 0)]
+    return np.where(t < settle_time, 0.0, np.abs(x - ref))
+
+
+def side_view_gif(path, trajectory, *, settle_time: float = 0.0, max_frames: int = 80, fps: int = 15,
+                  size=(4.0, 2.4), dpi: int = 80, title: str = ""):
+    """A side-view run (one ``softregen.sim2d`` trajectory: ``t``, ``pos``, ``quads``,
+    ``cell_type``) as an animated GIF, the view following the body when it walks out of
+    the frame, with the time and the distance travelled. Returns the path."""
+    times, pos = np.asarray(trajectory["t"], float), np.asarray(trajectory["pos"], float)
+    quads, cell_type = trajectory["quads"], trajectory["cell_type"]
+    keep = pick_frames(times, max_frames, settle_time=settle_time, settle_frames=4)
+    times, pos = times[keep], pos[keep]
+    dist = side_travelled(times, pos, settle_time)
+    width = max(8.0, float(np.ptp(pos[:, :, 0], axis=1).max()) + 4.0) if pos.shape[1] else 8.0
+    top = max(float(pos[:, :, 1].max()) + 1.0, 3.0) if pos.shape[1] else 3.0
+    centre = pos[:, :, 0].mean(axis=1) if pos.shape[1] else np.zeros(len(times))
+    if np.ptp(centre) + width / 2 <= width:  # the whole run fits: keep the camera still
+        centre = np.full_like(centre, (centre.min() + centre.max()) / 2)
+        width += float(np.ptp(pos[:, :, 0].mean(axis=1))) if pos.shape[1] else 0.0
+    lead = f"{title}: " if title else ""
+
+    def draw(ax, f):
+        ax.clear()
+        cap = (f"{lead}t = {times[f]:.2f} s, settling" if times[f] < settle_time else
+               f"{lead}t = {times[f]:.2f} s, distance {dist[f]:.1f}")
+        side_frame(ax, pos[f], quads, cell_type, xlim=(centre[f] - width / 2, centre[f] + width / 2), top=top,
+                   caption=cap)
+
+    return _save_gif(path, _render_frames(draw, len(times), size=size, dpi=dpi, projection=None), fps)

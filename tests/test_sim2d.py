@@ -4,6 +4,7 @@ Runs are short (a tenth of a second of simulated time or less) so the file stays
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -198,3 +199,62 @@ def test_a_trajectory_holds_every_corner_and_the_quads_that_draw_each_voxel():
     assert tr["t"][0] == 0 and tr["t"][-1] == pytest.approx(out["steps"] * out["dt"])
     np.testing.assert_array_equal(np.sort(tr["cell_type"]), [SOFT, BONE, MUSCLE, MUSCLE, MUSCLE, MUSCLE, MUSCLE_COUNTER])
     assert tr["pos"][0, :, 1].min() == 0.0  # corners start on their lattice heights, the floor at y = 0
+
+
+# --- the side-view world in the GA, regen-evolve and the CLI -------------------------------------
+
+SHORT = dict(sim_time=0.06, settle_time=0.02)
+
+
+def test_an_evolution_in_the_side_world_scores_bodies_as_sim2d_does(tmp_path):
+    from softregen import evolve
+
+    config = evolve.EvolutionConfig.paper(2, "ff", population=6, generations=2, world="side", **SHORT)
+    out = evolve.run(config, 0, tmp_path / "run", progress=False)
+    run = evolve.load_run(out)
+    described = json.loads((out / "config.json").read_text())["fitness"]
+    assert described["world"] == "side"
+    _, best = run.best_of(1)
+    again = simulate([best], SideConfig.side_2d(**SHORT), workers=1)
+    assert run.generations["best"].iloc[1] == pytest.approx(again.fitness[0], abs=0)
+
+
+@pytest.mark.parametrize("bad, message", [(dict(dim=3), "2D bodies only"), (dict(sim_precision="f32"), "floor world"),
+                                          (dict(settle_early=False), "floor world"), (dict(world="moon"), "world")])
+def test_the_side_world_refuses_what_it_cannot_do(bad, message):
+    from softregen import evolve
+
+    settings = {"dim": 2, "world": "side", **bad}
+    dim = settings.pop("dim")
+    with pytest.raises(ValueError, match=message):
+        evolve.EvolutionConfig.paper(dim, "ff", **settings)
+
+
+def test_regen_evolve_regrows_a_2d_sheet_and_walks_it_from_the_side(tmp_path, capsys):
+    from softregen import cli, morphology
+
+    target = np.zeros((1, 7, 7), np.uint8)
+    target[0, :2, 1:6] = [[BONE, MUSCLE, SOFT, MUSCLE_COUNTER, BONE], [SOFT, MUSCLE, MUSCLE, MUSCLE_COUNTER, SOFT]]
+    path = morphology.save(target, tmp_path / "sheet.npy")
+    assert cli.main(["regen-evolve", str(path), "--tiny", "--world", "side", "--locomotion", "--quiet",
+                     "--out", str(tmp_path / "regen")]) == 0
+    row = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert row["grid_cells"] == 49 and 0 < row["similarity"] <= 1
+    tiny = SideConfig.side_2d(sim_time=0.06, settle_time=0.01)  # regen-evolve --tiny's locomotion settings
+    assert row["original"] == pytest.approx(simulate([target], tiny, workers=1).distance[0])
+    assert (tmp_path / "regen" / "locomotion.json").exists()
+
+
+def test_the_cli_simulates_from_the_side_into_one_gif(tmp_path, capsys):
+    from softregen import cli, morphology
+
+    path = morphology.save(walker(), tmp_path / "walker.npy")
+    assert cli.main(["simulate", str(path), "--world", "side", "--sim-time", "0.03", "--gif", str(tmp_path / "w.gif"),
+                     "--json", "--quiet"]) == 0
+    row = json.loads(capsys.readouterr().out)
+    assert row["preset"] == "side-2d" and row["gif"] == str(tmp_path / "w.gif") and (tmp_path / "w.gif").stat().st_size
+    cube = morphology.save(np.ones((2, 2, 2), np.uint8), tmp_path / "cube.npy")
+    assert cli.main(["simulate", str(cube), "--world", "side"]) == 2
+    assert "flat sheets" in capsys.readouterr().err
+    assert cli.main(["simulate", str(path), "--preset", "side-2d"]) == 2
+    assert "--world side" in capsys.readouterr().err
