@@ -58,7 +58,8 @@ build/notebooks/fig_locomotion_recovery.ipynb: $(REGEN_EVOLVED) $(wildcard data/
 build/notebooks/table_paper_comparison.ipynb: $(REGEN_EVOLVED) $(wildcard data/evolution/*/generations.csv \
   data/evolution/*/provenance.json data/regen_evolved/*/locomotion.json data/regen_evolved/*/provenance.json \
   data/regen/*/summary.json data/regen/*/eval.json)
-build/notebooks/fig_evolution_2d.ipynb: $(wildcard data/evolution/*2d_*/generations.csv data/evolution/*2d_*/best_trajectory.npz)
+build/notebooks/fig_evolution_2d.ipynb: $(wildcard data/evolution/2d_*/generations.csv data/evolution/demo_2d_*/generations.csv \
+  data/evolution/2d_*/best_trajectory.npz data/evolution/demo_2d_*/best_trajectory.npz)
 build/notebooks/fig_evolution_3d.ipynb: $(wildcard data/evolution/3d_*/generations.csv data/evolution/3d_*/best_trajectory.npz)
 build/notebooks/fig_targets.ipynb: $(TARGETS_JSON) $(wildcard data/morphologies/targets_candidates.csv data/regen/*/config.json \
   data/evolution/robust_*/generations.csv)
@@ -68,6 +69,8 @@ build/notebooks/fig_regeneration.ipynb: $(wildcard data/regen/*/eval.json data/r
 build/notebooks/table_similarity.ipynb: $(wildcard data/regen/*/eval.json) $(TARGETS_JSON)
 build/notebooks/table_locomotion_recovery.ipynb: $(wildcard data/regen/*/eval.json) $(TARGETS_JSON)
 build/notebooks/fig_sim_fidelity.ipynb: $(wildcard data/sim_fidelity/*.json)
+build/notebooks/fig_side_view_2d.ipynb: $(wildcard data/evolution/side_2d_*/generations.csv data/evolution/side_2d_*/best_genome.npz \
+  data/regen_evolved/side_*/locomotion.json data/regen_evolved/side_*/result.npz)
 build/notebooks/fig_animations.ipynb: $(wildcard data/evolution/2d_ff_p300_g500_s0/best_trajectory.npz \
   data/evolution/3d_ff_p100_g300_s0/best_trajectory.npz data/regen/*/model.pt data/regen/*/config.json)
 

@@ -193,3 +193,30 @@ paper-evolution: $(addsuffix /best_trajectory.npz,$(EVO_ROBUST))
 paper-regen-evolve: $(addsuffix /locomotion.json,$(REGEN_EVO_PAPER))
 paper-regen: $(addprefix $(REGEN)/,$(addsuffix /eval.json,$(PAPER_TARGETS)))
 paper-pipeline: paper-regen-evolve paper-regen
+
+# --- the side-view world (issue 15; notebook fig_side_view_2d) ---------------------------------
+# 2D growth NCAs evolved to walk standing in a vertical plane (softregen.sim2d, `evolve --world
+# side`), feed forward and LSTM, SIDE_SEEDS seeds each, at SIDE_POPULATION x SIDE_GENERATIONS
+# (the paper's 2D scale is 300 x 500; data/MANIFEST.md gives what the cached runs got). Then the
+# best feed-forward walker of seed 0, cut on the left, is regrown by an evolved regeneration
+# NCA (regen-evolve on the 7x7 sheet, population 1000 as the paper's) and walked from the side.
+# Folder names encode the run: side_2d_<network>_p<population>_g<generations>_s<seed>.
+SIDE_POPULATION ?= 40
+SIDE_GENERATIONS ?= 50
+SIDE_SEEDS ?= 0 1
+SIDE_REGEN_GENERATIONS ?= 300
+SIDE_RUNS := $(foreach s,$(SIDE_SEEDS),$(foreach n,ff lstm,$(EVO)/side_2d_$(n)_p$(SIDE_POPULATION)_g$(SIDE_GENERATIONS)_s$(s)))
+SIDE_REGEN := $(REGEN_EVO)/side_2d_ff_p$(SIDE_POPULATION)_g$(SIDE_GENERATIONS)_s0_ff
+.PHONY: side-view side-view-evolution
+side-view: side-view-evolution $(SIDE_REGEN)/locomotion.json
+side-view-evolution: $(addsuffix /best.vxa,$(SIDE_RUNS))
+
+$(EVO)/side_%/best.vxa:
+	$(SOFTREGEN) evolve --quiet --dim 2 --world side --network $(word 2,$(subst _, ,$*)) \
+	  --population $(call evo_field,$*,p) --generations $(call evo_field,$*,g) --seed $(call evo_field,$*,s) \
+	  --out $(@D)
+	$(SOFTREGEN) grow $(@D) --out $@
+
+$(REGEN_EVO)/side_%_ff/locomotion.json: $(EVO)/side_%/best.vxa
+	$(SOFTREGEN) regen-evolve $< --grown-by $(EVO)/side_$*/best_genome.npz --network ff --population 1000 \
+	  --generations $(SIDE_REGEN_GENERATIONS) --damage left --seed 0 --world side --quiet --locomotion --out $(@D)

@@ -118,21 +118,23 @@ def toy_evolution_runs(name: str, dim: int, networks, seeds=(0, 1), **toy) -> li
     """SCALE=tiny stand-ins for the evolution runs of Figs. 3-4: one short run per network and
     seed in the notebook's scratch folder (``toy``: EvolutionConfig overrides, which include
     ``sim_time`` and ``settle_time``), each with its best robot's trajectory as
-    ``softregen grow --trajectory`` records it. Returns the run folders."""
+    ``softregen grow --trajectory`` records it (not in the side-view world, ``world="side"``,
+    whose notebook simulates its walkers itself). Returns the run folders."""
     import shutil
 
     from . import evolve
 
     root = scratch_dir(name)
     paths = []
+    side = toy.get("world") == "side"
     for net in networks:
         for seed in seeds:
-            out = root / f"{dim}d_{net}_s{seed}"
+            out = root / f"{'side_' if side else ''}{dim}d_{net}_s{seed}"
             shutil.rmtree(out, ignore_errors=True)
             evolve.run(evolve.EvolutionConfig.paper(dim, net, **toy), seed, out, progress=False)
             r = evolve.load_run(out)
             body = r.best["morphology"][int(r.best["best_generation"])]
-            if body.any():
+            if body.any() and not side:
                 evolve.save_trajectory(out / "best_trajectory.npz", body, dim, record_every=50,
                                        sim_time=toy["sim_time"], settle_time=toy["settle_time"])
             paths.append(out)
@@ -343,7 +345,7 @@ class EvolutionRun:
 
     @property
     def rebuild(self) -> str:
-        return f"make -f data.mk {self.path}/best_trajectory.npz"
+        return _evolution_rebuild(self.path)
 
     @property
     def finished(self) -> bool:
@@ -379,6 +381,13 @@ class EvolutionRun:
         return Trajectory.load(self.path / "best_trajectory.npz", self.rebuild)
 
 
+def _evolution_rebuild(path: Path) -> str:
+    """The data.mk command that makes (or resumes) an evolution run folder: the side-view
+    runs end in their best body, the paper's in its best robot's trajectory."""
+    last = "best.vxa" if Path(path).name.startswith("side_") else "best_trajectory.npz"
+    return f"make -f data.mk {path}/{last}"
+
+
 def load_evolution_run(path) -> EvolutionRun:
     """An evolution run folder; a missing file raises CacheError naming it and the data.mk command."""
     import pandas as pd
@@ -386,7 +395,7 @@ def load_evolution_run(path) -> EvolutionRun:
     from . import evolve
 
     path = Path(path)
-    rebuild = f"make -f data.mk {path}/best_trajectory.npz"
+    rebuild = _evolution_rebuild(path)
     for f in ("config.json", "generations.csv", "best.npz"):
         require(path / f, rebuild)
     try:
@@ -649,6 +658,61 @@ def load_evolved_regen(scale_name: str | None = None, *, locomotion: bool = True
         best = max(done, key=lambda r: r.matches) if len(done) > 1 else (done or runs)[0]
         out[best.name] = best
     return out
+
+
+# --- the side-view world (softregen.sim2d; notebook fig_side_view_2d) -----------------------------
+
+SIDE_RUNS = "side_2d_"  # data/evolution/side_2d_<network>_p<population>_g<generations>_s<seed>
+SIDE_REGEN = "side_"  # data/regen_evolved/<side-view evolution run>_<network>
+
+
+def load_side_view(scale_name: str | None = None, **toy) -> list[EvolutionRun]:
+    """The side-view evolution runs: ``data/evolution/side_2d_*`` at SCALE=cached (only the
+    finished ones when any is finished), or at SCALE=tiny the toy runs of
+    ``toy_evolution_runs(world="side", **toy)``."""
+    scale_name = scale_name or scale()
+    if scale_name == "tiny":
+        return [load_evolution_run(p) for p in toy_evolution_runs(dim=2, world="side", **toy)]
+    root = data_dir() / "evolution"
+    paths = sorted(p.parent for p in root.glob(f"{SIDE_RUNS}*_s*/generations.csv"))
+    if not paths:
+        raise CacheError(f"no side-view evolution runs under {root}; rebuild them with: make -f data.mk side-view")
+    runs = [load_evolution_run(p) for p in paths]
+    return [r for r in runs if r.finished] or runs
+
+
+def best_grown_body(run: EvolutionRun) -> np.ndarray:
+    """The body the run's best-ever genome grows (``softregen grow RUN``)."""
+    from . import evolve, growth
+
+    genome, gcfg, _ = evolve.load_genome(require(run.path / "best_genome.npz", run.rebuild))
+    return growth.grow_one(genome, gcfg, history=False).morphology[0]
+
+
+def load_side_regen(scale_name: str | None = None, *, source: EvolutionRun | None = None) -> dict:
+    """The side-view regrowth runs by name: ``data/regen_evolved/side_*`` at SCALE=cached
+    (``regen-evolve --world side --locomotion`` on a side-view walker, grown by its genome); at
+    SCALE=tiny one toy run (``--tiny``) on the best body of the toy run ``source``."""
+    scale_name = scale_name or scale()
+    if scale_name == "tiny":
+        from . import cli, morphology
+
+        if source is None:
+            raise ValueError("SCALE=tiny needs the toy evolution run to regrow (source=)")
+        folder = scratch_dir("side_regen_tiny") / f"{source.name}_ff"
+        body = morphology.save(best_grown_body(source), folder.parent / f"{source.name}.npy")
+        if not (folder / "locomotion.json").exists():
+            argv = ["regen-evolve", str(body), "--grown-by", str(source.path / "best_genome.npz"), "--tiny",
+                    "--world", "side", "--locomotion", "--quiet", "--out", str(folder)]
+            if cli.main(argv) != 0:
+                raise RuntimeError(f"the toy regen-evolve run {folder.name} failed")
+        return {folder.name: EvolvedRegenRun(folder.name, folder, None, "the SCALE=tiny notebook remakes it")}
+    root = data_dir() / "regen_evolved"
+    runs = {d.name: EvolvedRegenRun(d.name, d) for d in sorted(root.glob(f"{SIDE_REGEN}*"))
+            if (d / FINISHED["regen_evolved"]).exists()}
+    if not runs:
+        raise CacheError(f"no finished side-view regrowth run under {root}; rebuild it with: make -f data.mk side-view")
+    return runs
 
 
 def target_of(run_name: str) -> str:

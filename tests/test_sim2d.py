@@ -6,6 +6,10 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -258,3 +262,45 @@ def test_the_cli_simulates_from_the_side_into_one_gif(tmp_path, capsys):
     assert "flat sheets" in capsys.readouterr().err
     assert cli.main(["simulate", str(path), "--preset", "side-2d"]) == 2
     assert "--world side" in capsys.readouterr().err
+
+
+def _running(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"  # a zombie has exited
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads process states from /proc")
+def test_workers_exit_when_their_parent_is_killed(tmp_path):
+    """A killed notebook kernel runs no atexit: its workers must still go, not wait forever."""
+    script = tmp_path / "parent.py"
+    script.write_text(
+        "import time\nimport numpy as np\nfrom softregen.sim2d import SideConfig, api, simulate\n"
+        "if __name__ == '__main__':\n"
+        "    m = np.ones((1, 1, 2), np.uint8)\n"
+        "    simulate([m, m], SideConfig.side_2d(sim_time=0.005), workers=2)\n"
+        "    print(' '.join(str(p) for p in api._POOL['pool']._processes), flush=True)\n"
+        "    time.sleep(120)\n")
+    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    try:
+        pids = [int(p) for p in proc.stdout.readline().split()]
+    finally:
+        proc.kill()
+        proc.wait()
+    assert len(pids) == 2
+    deadline = time.time() + 15
+    while time.time() < deadline and any(_running(p) for p in pids):
+        time.sleep(0.2)
+    assert not any(_running(p) for p in pids)
+
+
+def test_missing_side_view_runs_say_how_to_make_them(tmp_path, monkeypatch):
+    from softregen import paper
+
+    monkeypatch.setenv("SOFTREGEN_DATA", str(tmp_path))
+    with pytest.raises(paper.CacheError, match="make -f data.mk side-view"):
+        paper.load_side_view("cached")
+    with pytest.raises(paper.CacheError, match="make -f data.mk side-view"):
+        paper.load_side_regen("cached")

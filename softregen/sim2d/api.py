@@ -7,6 +7,7 @@ import math
 import multiprocessing
 import os
 import signal
+import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -72,9 +73,19 @@ def _run_chunk(items, config):
     return [(i, simulate_one(m, config)) for i, m in items]
 
 
-def _quiet_worker():  # the parent handles Ctrl-C and SIGTERM; a worker dies with its parent's pipe
+def _worker_start(parent: int):
+    """In each worker: leave Ctrl-C and SIGTERM to the parent, and exit within a second of the
+    parent's death (a killed notebook kernel runs no atexit, and its workers would otherwise wait
+    for work forever, holding the kernel's stdout open)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(0)
+
+    threading.Thread(target=watch, daemon=True, name="parent-watch").start()
 
 
 def default_workers() -> int:
@@ -92,7 +103,7 @@ def _pool(workers: int) -> ProcessPoolExecutor:
         shutdown()
         # spawn: a fresh interpreter, never a fork of a parent that holds torch or taichi threads
         _POOL["pool"] = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                                            initializer=_quiet_worker)
+                                            initializer=_worker_start, initargs=(os.getpid(),))
         _POOL["workers"] = workers
     return _POOL["pool"]
 

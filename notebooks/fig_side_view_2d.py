@@ -1,0 +1,161 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+# ---
+
+# %% [markdown]
+# # Beyond the paper: 2D walkers seen from the side
+#
+# The paper's 2D robots are 7x7 sheets lying flat on the floor of Voxelyze's 3D world
+# (Fig. 3). Most 2D soft-robot work (EvoGym; the voxel-based soft robots of Medvet et al.)
+# stands the body up in a vertical plane instead and lets it walk. `softregen.sim2d` is that
+# world: the same 7x7 sheets, y as height, each voxel a square of damped springs between corner
+# masses shared with its neighbours (EvoGym's model), the paper's materials and 40 Hz muscles,
+# gravity in the plane and a floor with friction, on pymunk. The growth NCAs, the GA and the
+# regeneration NCA are the package's own, unchanged: `softregen evolve --dim 2 --world side`.
+#
+# Panels: (a) best fitness over generations, feed forward against LSTM growth, mean over runs
+# with a bootstrapped 95 % CI; (b) the best walker of each run, frames of its run and a GIF;
+# (c) one walker regrowing after the left cut (an evolved regeneration NCA, `regen-evolve
+# --world side`), with the distances walked by the original, damaged and regrown body.
+#
+# At `SCALE=cached` the runs are read from `data/evolution/side_2d_*` and
+# `data/regen_evolved/side_*` (`make -f data.mk side-view`; `data/MANIFEST.md` gives their
+# scale, far below the paper's 2D settings of 300 x 500). At `SCALE=tiny` toy runs with a very
+# short simulated time are made in a scratch folder.
+
+# %% tags=["parameters"]
+from softregen import paper
+
+SCALE = paper.scale()
+
+# %%
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+from IPython.display import Image, display
+
+from softregen import render, sim2d
+
+NETWORKS = {"ff": "feed forward", "lstm": "recurrent (LSTM)"}
+COLOURS = {"ff": "tab:blue", "lstm": "tab:red"}
+TOY = dict(population=6, generations=3, sim_time=0.03, settle_time=0.01)
+
+if SCALE == "tiny":
+    runs = paper.load_side_view(SCALE, name="fig_side_view_2d", networks=NETWORKS, **TOY)
+else:
+    runs = paper.load_side_view(SCALE)
+pd.DataFrame([{"run": r.name, "network": r.config.network, "seed": r.seed, "population": r.config.population,
+               "generations done": len(r.generations), "of": r.config.generations,
+               "best fitness": r.best_fitness, "hours": None if r.wall_s is None else round(r.wall_s / 3600, 2)}
+              for r in runs])
+
+# %% [markdown]
+# ## (a) Fitness over generations: feed forward vs recurrent
+# Best distance so far (voxel lengths along the floor in 0.25 s of walking), mean over runs
+# with a bootstrapped 95 % CI.
+
+# %%
+fig, ax = plt.subplots(figsize=(5.5, 3.4))
+summary = paper.plot_fitness_by_network(ax, runs, NETWORKS, COLOURS)
+ax.set_ylabel("best fitness (voxel lengths)")
+ax.set_title("(a) side-view 2D fitness, mean and 95% CI", fontsize=10)
+paper.save_figure(fig, "fig_side_view_2d_fitness")
+paper.save_table(summary, "fig_side_view_2d_fitness")
+summary
+
+# %% [markdown]
+# ## (b) The evolved walkers
+# Each run's best-ever body (grown by its best genome), simulated again with its corners
+# recorded: four moments after the settle time, and a GIF of the whole run
+# (`figures/side_view/<run>.gif`, the same as `softregen simulate BODY --world side --gif`).
+# The table gives each walker's evolved fitness beside the distance of this new run, which
+# the deterministic simulator repeats.
+
+# %%
+def side_config(run, **more):
+    """The side-view settings the run's fitness used (toy runs shorten the simulated time)."""
+    c = run.config
+    return sim2d.SideConfig.side_2d(**{k: v for k, v in (("sim_time", c.sim_time), ("settle_time", c.settle_time))
+                                       if v is not None}, **more)
+
+
+gif_dir = paper.figures_dir() / "side_view"
+gif_dir.mkdir(exist_ok=True)
+walkers, rows = {}, []
+for r in runs:
+    body = paper.best_grown_body(r)
+    cfg = side_config(r, record_every=10 if SCALE == "tiny" else 40)
+    res = sim2d.simulate([body], cfg, workers=1)
+    walkers[r.name] = (body, res.trajectory[0], cfg)
+    gif = gif_dir / f"{r.name}.gif"
+    if res.voxels[0]:
+        render.side_view_gif(gif, res.trajectory[0], settle_time=cfg.settle_time, title=r.name,
+                             max_frames=8 if SCALE == "tiny" else 80)
+    rows.append({"run": r.name, "network": NETWORKS[r.config.network], "seed": r.seed, "voxels": int(res.voxels[0]),
+                 "evolved fitness": r.best_fitness, "distance, run again": float(res.distance[0]),
+                 "gif": f"side_view/{gif.name}" if res.voxels[0] else ""})
+walkers_table = pd.DataFrame(rows)
+paper.save_table(walkers_table, "table_side_view_walkers")
+walkers_table
+
+# %%
+shown = list(walkers)[:6]
+fig, axes = plt.subplots(len(shown), 4, figsize=(11, 1.9 * len(shown)), squeeze=False)
+for row, name in zip(axes, shown):
+    body, tr, cfg = walkers[name]
+    t = np.asarray(tr["t"])
+    picks = np.searchsorted(t, np.linspace(cfg.settle_time, t[-1], 4))
+    picks = np.clip(picks, 0, len(t) - 1)
+    x = tr["pos"][:, :, 0] if tr["pos"].shape[1] else np.zeros((len(t), 1))
+    xlim = (float(x.min()) - 1.5, float(x.max()) + 1.5)
+    top = float(tr["pos"][:, :, 1].max()) + 1.0 if tr["pos"].shape[1] else 2.0
+    dist = render.side_travelled(t, tr["pos"], cfg.settle_time) if tr["pos"].shape[1] else np.zeros(len(t))
+    for ax, f in zip(row, picks):
+        render.side_frame(ax, tr["pos"][f], tr["quads"], tr["cell_type"], xlim=xlim, top=top,
+                          caption=(f"{name}: " if f == picks[0] else "") + f"t = {t[f]:.2f} s, distance {dist[f]:.1f}")
+fig.legend(handles=render.legend_handles(), loc="lower center", ncol=4, fontsize=8, bbox_to_anchor=(0.5, -0.04),
+           frameon=False)
+fig.suptitle("(b) the best walker of each run, seen from the side", fontsize=10)
+fig.tight_layout()
+paper.save_figure(fig, "fig_side_view_2d_walkers")
+best = max(walkers, key=lambda n: walkers_table.set_index("run").loc[n, "distance, run again"])
+if (gif_dir / f"{best}.gif").exists():
+    display(Image(filename=str(gif_dir / f"{best}.gif")))
+
+# %% [markdown]
+# ## (c) Regrowth after a cut
+# The left three columns of a walker are removed, and a second growth NCA, evolved by the GA
+# to regrow the original (`regen-evolve`, the paper's section 4.1 on a 2D sheet), runs 10
+# development steps from what is left. Similarity counts the cells of the 7x7 grid whose type
+# matches the original; each body then walks in the side-view world.
+
+# %%
+if SCALE == "tiny":
+    ff = next(r for r in runs if r.config.network == "ff")
+    regen = paper.load_side_regen(SCALE, source=ff)
+else:
+    regen = paper.load_side_regen(SCALE)
+rows = []
+for name, run in regen.items():
+    loc = run.locomotion
+    fig, axes = plt.subplots(1, 3, figsize=(9, 2.6))
+    for ax, (label, body, key) in zip(axes, (("original", run.target, "original"), ("after the left cut", run.damaged, "damaged"),
+                                             ("regrown", run.regrown, "regrown"))):
+        lattice = sim2d.build(body)
+        render.side_frame(ax, lattice.position, lattice.quads, lattice.cell_type, xlim=(-0.5, 7.5), top=7.5,
+                          caption=f"{label}: walks {loc[key]:.2f}")
+    fig.suptitle(f"(c) {name}: {run.matches} of {run.grid_cells} cells regrown "
+                 f"(similarity {run.similarity:.3f}), {len(run.history)} generations of {run.config.population}",
+                 fontsize=10)
+    fig.tight_layout()
+    paper.save_figure(fig, "fig_side_view_2d_regrowth" + ("" if len(regen) == 1 else f"_{name}"))
+    rows.append({"run": name, "network": run.config.network, "population": run.config.population,
+                 "generations": len(run.history), "similarity": run.similarity, "original distance": loc["original"],
+                 "damaged %": 100 * loc["damaged_ratio"], "regrown %": 100 * loc["regrown_ratio"]})
+regrowth = pd.DataFrame(rows)
+paper.save_table(regrowth, "table_side_view_regrowth")
+regrowth
