@@ -11,7 +11,10 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 LIB := $(wildcard softregen/*.py softregen/*/*.py)
 
-FIG_NOTEBOOKS := $(sort $(wildcard notebooks/fig*.py))
+# The side-view figure (beyond the paper) is built once its runs are cached (make -f data.mk
+# side-view); until then only the tests run it, at SCALE=tiny.
+SIDE_VIEW_CACHED := $(wildcard data/evolution/side_2d_*/generations.csv)
+FIG_NOTEBOOKS := $(sort $(filter-out $(if $(SIDE_VIEW_CACHED),,notebooks/fig_side_view_2d.py),$(wildcard notebooks/fig*.py)))
 TABLE_NOTEBOOKS := $(sort $(wildcard notebooks/table*.py))
 nb_out = $(patsubst notebooks/%.py,build/notebooks/%.ipynb,$(1))
 
