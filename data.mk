@@ -197,12 +197,16 @@ paper-pipeline: paper-regen-evolve paper-regen
 # --- the side-view world (issue 15; notebook fig_side_view_2d) ---------------------------------
 # 2D growth NCAs evolved to walk standing in a vertical plane (softregen.sim2d, `evolve --world
 # side`), feed forward and LSTM, SIDE_SEEDS seeds each, at SIDE_POPULATION x SIDE_GENERATIONS
-# (the paper's 2D scale is 300 x 500; data/MANIFEST.md gives what the cached runs got). Then the
+# (the paper's 2D scale is 300 x 500; data/MANIFEST.md gives what the cached runs got). Every
+# body is simulated once and the top 20 % again at half the step, scored by the smaller
+# distance: a first run without it was won by a hopping block travelling by the integrator's
+# error (30.7 voxel lengths at dt_frac 0.5, 8.7 at 0.25, 0.6 at 0.0625; softregen.backends
+# SIDE_ENSEMBLE_RATIO). Then the
 # best feed-forward walker of seed 0, cut on the left, is regrown by an evolved regeneration
 # NCA (regen-evolve on the 7x7 sheet, population 1000 as the paper's) and walked from the side.
 # Folder names encode the run: side_2d_<network>_p<population>_g<generations>_s<seed>.
-SIDE_POPULATION ?= 40
-SIDE_GENERATIONS ?= 50
+SIDE_POPULATION ?= 30
+SIDE_GENERATIONS ?= 40
 SIDE_SEEDS ?= 0 1
 SIDE_REGEN_GENERATIONS ?= 300
 SIDE_RUNS := $(foreach s,$(SIDE_SEEDS),$(foreach n,ff lstm,$(EVO)/side_2d_$(n)_p$(SIDE_POPULATION)_g$(SIDE_GENERATIONS)_s$(s)))
@@ -214,7 +218,7 @@ side-view-evolution: $(addsuffix /best.vxa,$(SIDE_RUNS))
 $(EVO)/side_%/best.vxa:
 	$(SOFTREGEN) evolve --quiet --dim 2 --world side --network $(word 2,$(subst _, ,$*)) \
 	  --population $(call evo_field,$*,p) --generations $(call evo_field,$*,g) --seed $(call evo_field,$*,s) \
-	  --out $(@D)
+	  --fitness-ensemble 2 --fitness-reduce min --fitness-rescore 0.2 --out $(@D)
 	$(SOFTREGEN) grow $(@D) --out $@
 
 $(REGEN_EVO)/side_%_ff/locomotion.json: $(EVO)/side_%/best.vxa

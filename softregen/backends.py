@@ -63,6 +63,12 @@ def _as_bodies(morphologies) -> np.ndarray:
 
 WORLDS = ("floor", "side")  # the paper's (softregen.sim: sheets on Voxelyze's floor) and the side view (softregen.sim2d)
 ENSEMBLE_DT_STEP = 0.005  # time-step fraction between successive members of a fitness ensemble
+# In the side-view world each further member halves the step instead (0.5, 0.25, ...): there a
+# hopping block can travel far by the integrator's error alone, smoothly in the step (a 7x7
+# block of muscle evolved in 12 generations: 30.7 voxel lengths at dt_frac 0.5, 30.3-30.9 from
+# 0.485 to 0.5, 8.7 at 0.25, 0.6-0.7 at 0.0625 and 0.031), while a walker's distance stays put
+# (16.8 at 0.5, 17.7 at 0.25); the minimum over a halved step lets only the second win.
+SIDE_ENSEMBLE_RATIO = 0.5
 MAX_ENSEMBLE = 20
 REDUCTIONS = {"median": np.median, "min": np.min, "mean": np.mean}
 
@@ -83,7 +89,8 @@ class SimulatorFitness:
     evolution select the luckiest trajectory rather than the best body: see
     bench/fitness_chaos.py. (Changing gravity by parts per million instead decorrelates the
     runs too little: the hopper there keeps 26.9 of its 38.4 as the median of five.) A body
-    counts as diverged if any run diverged.
+    counts as diverged if any run diverged. In the side-view world each member halves the
+    step instead (SIDE_ENSEMBLE_RATIO), against bodies that travel by the integrator's error.
     """
 
     name = "simulator"
@@ -132,6 +139,8 @@ class SimulatorFitness:
             raise ValueError(f"the {self.world} world's simulator does not take these settings: {e}") from None
         if member == 0:
             return config
+        if self.world == "side":  # halve the step per member: see SIDE_ENSEMBLE_RATIO
+            return base(**{**self.sim_overrides, "dt_frac": round(config.dt_frac * SIDE_ENSEMBLE_RATIO ** member, 6)})
         return base(**{**self.sim_overrides, "dt_frac": round(config.dt_frac - member * ENSEMBLE_DT_STEP, 6)})
 
     def __call__(self, morphologies) -> Evaluation:

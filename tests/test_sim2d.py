@@ -304,3 +304,24 @@ def test_missing_side_view_runs_say_how_to_make_them(tmp_path, monkeypatch):
         paper.load_side_view("cached")
     with pytest.raises(paper.CacheError, match="make -f data.mk side-view"):
         paper.load_side_regen("cached")
+
+
+def test_a_side_view_fitness_ensemble_halves_the_step():
+    from softregen.backends import make_fitness
+
+    fit = make_fitness("simulator", 2, world="side", ensemble=3, reduce="min", sim_overrides=SHORT)
+    assert fit.describe()["dt_frac"] == [0.5, 0.25, 0.125] and fit.describe()["world"] == "side"
+    body = walker()
+    runs = [simulate([body], SideConfig.side_2d(dt_frac=f, **SHORT), workers=1).fitness[0] for f in (0.5, 0.25, 0.125)]
+    assert fit([body]).fitness[0] == min(runs)
+
+
+def test_a_rescored_side_view_evolution_runs(tmp_path):
+    from softregen import evolve
+
+    config = evolve.EvolutionConfig.paper(2, "ff", population=6, generations=2, world="side", fitness_ensemble=2,
+                                          fitness_reduce="min", fitness_rescore=0.34, **SHORT)
+    out = evolve.run(config, 0, tmp_path / "run", progress=False)
+    rescore = json.loads((out / "config.json").read_text())["fitness"]["rescore"]
+    assert rescore["dt_frac"] == [0.5, 0.25] and rescore["top"] == 2
+    assert len(evolve.load_run(out).generations) == 2
