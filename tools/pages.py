@@ -44,6 +44,7 @@ PAPER_ORDER = (
     "table_paper_comparison",      # beyond the paper: its numbers beside ours
     "fig_animations",              # beyond the paper: the robots of Figs. 3, 4 and 8 in motion
     "fig_sim_fidelity",            # beyond the paper: the simulator against Voxelyze
+    "fig_side_view_2d",            # beyond the paper: 2D walkers seen from the side (softregen.sim2d)
 )
 
 class PageError(ValueError):
