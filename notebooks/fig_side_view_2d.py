@@ -73,9 +73,10 @@ summary
 # recorded: four moments after the settle time, and a GIF of the whole run
 # (`figures/side_view/<run>.gif`, the same as `softregen simulate BODY --world side --gif`).
 # The table gives each walker's evolved fitness beside the distance of this new run, which
-# the deterministic simulator repeats, and the distance at half and a quarter of the step: a
-# walker keeps it, while a body that travels by the integrator's error does not (the runs
-# select on the smaller of the full and the half step for their top 20 %, data.mk).
+# the deterministic simulator repeats, and the distance at a half, a quarter and an eighth of
+# the step: a walker keeps it, while a body that travels by the integrator's error does not
+# (the runs select on the smaller of the full and the half step for their top 20 %, data.mk,
+# which does not catch every such body).
 
 # %%
 def side_config(run, **more):
@@ -97,11 +98,11 @@ for r in runs:
     if res.voxels[0]:
         render.side_view_gif(gif, res.trajectory[0], settle_time=cfg.settle_time, title=r.name,
                              max_frames=8 if SCALE == "tiny" else 80)
-    half, quarter = (float(sim2d.simulate([body], side_config(r, dt_frac=cfg.dt_frac * f), workers=1).distance[0])
-                     for f in (0.5, 0.25))
+    half, quarter, eighth = (float(sim2d.simulate([body], side_config(r, dt_frac=cfg.dt_frac * f), workers=1).distance[0])
+                             for f in (0.5, 0.25, 0.125))
     rows.append({"run": r.name, "network": NETWORKS[r.config.network], "seed": r.seed, "voxels": int(res.voxels[0]),
                  "evolved fitness": r.best_fitness, "distance, run again": float(res.distance[0]),
-                 "at half the step": half, "at a quarter": quarter,
+                 "at half the step": half, "at a quarter": quarter, "at an eighth": eighth,
                  "gif": f"side_view/{gif.name}" if res.voxels[0] else ""})
 walkers_table = pd.DataFrame(rows)
 paper.save_table(walkers_table, "table_side_view_walkers")
