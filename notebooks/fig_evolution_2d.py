@@ -73,13 +73,7 @@ paper.save_figure(fig, "fig3a_development_2d")
 # Best fitness so far (distance in voxel lengths), mean over runs with a bootstrapped 95 % CI.
 
 # %%
-fig, ax = plt.subplots(figsize=(5.5, 3.4))
-summary = paper.plot_fitness_by_network(ax, runs, NETWORKS, COLOURS)
-ax.set_ylabel("best fitness (voxel lengths)")
-ax.set_title("(b) 2D fitness, mean and 95% CI", fontsize=10)
-paper.save_figure(fig, "fig3b_fitness_2d")
-paper.save_table(summary, "fig3b_fitness_2d")
-summary
+paper.fitness_figure(runs, NETWORKS, COLOURS, "fig3b_fitness_2d", title="(b) 2D fitness, mean and 95% CI")
 
 # %% [markdown]
 # ## (c) Evolution against random genomes

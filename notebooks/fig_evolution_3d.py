@@ -79,13 +79,8 @@ paper.save_figure(fig, "fig4a_development_3d")
 # Best fitness so far (distance minus voxel cost), mean over runs with a bootstrapped 95 % CI.
 
 # %%
-fig, ax = plt.subplots(figsize=(5.5, 3.4))
-summary = paper.plot_fitness_by_network(ax, runs, NETWORKS, COLOURS)
-ax.set_ylabel("best fitness (distance - voxel cost)")
-ax.set_title("(b) 3D fitness, mean and 95% CI", fontsize=10)
-paper.save_figure(fig, "fig4b_fitness_3d")
-paper.save_table(summary, "fig4b_fitness_3d")
-summary
+paper.fitness_figure(runs, NETWORKS, COLOURS, "fig4b_fitness_3d", title="(b) 3D fitness, mean and 95% CI",
+                     ylabel="best fitness (distance - voxel cost)")
 
 # %% [markdown]
 # ## (c) The evolved robots and how they move

@@ -59,13 +59,7 @@ pd.DataFrame([{"run": r.name, "network": r.config.network, "seed": r.seed, "popu
 # with a bootstrapped 95 % CI.
 
 # %%
-fig, ax = plt.subplots(figsize=(5.5, 3.4))
-summary = paper.plot_fitness_by_network(ax, runs, NETWORKS, COLOURS)
-ax.set_ylabel("best fitness (voxel lengths)")
-ax.set_title("(a) side-view 2D fitness, mean and 95% CI", fontsize=10)
-paper.save_figure(fig, "fig_side_view_2d_fitness")
-paper.save_table(summary, "fig_side_view_2d_fitness")
-summary
+paper.fitness_figure(runs, NETWORKS, COLOURS, "fig_side_view_2d_fitness", title="(a) side-view 2D fitness, mean and 95% CI")
 
 # %% [markdown]
 # ## (b) The evolved walkers

@@ -114,6 +114,22 @@ def plot_fitness_by_network(ax, runs, labels: dict, colours: dict):
     return pd.DataFrame(rows)
 
 
+def fitness_figure(runs, labels: dict, colours: dict, name: str, *, title: str,
+                   ylabel: str = "best fitness (voxel lengths)"):
+    """The fitness-by-network panel of Figs. 3b, 4b and the side-view figure, drawn with
+    ``plot_fitness_by_network`` and saved as figures/<name>.png and its table as
+    figures/<name>.csv/.md; returns the table."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.5, 3.4))
+    summary = plot_fitness_by_network(ax, runs, labels, colours)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=10)
+    save_figure(fig, name)
+    save_table(summary, name)
+    return summary
+
+
 def toy_evolution_runs(name: str, dim: int, networks, seeds=(0, 1), **toy) -> list[Path]:
     """SCALE=tiny stand-ins for the evolution runs of Figs. 3-4: one short run per network and
     seed in the notebook's scratch folder (``toy``: EvolutionConfig overrides, which include
