@@ -8,6 +8,11 @@
 # core, torch's spinning threads and the simulator's slowed each other several-fold (a
 # generation of the ff robust run took 53.5 s beside a regen-evolve run, 13.1 s alone).
 
+# Prerequisites on files are order-only (`| file`): on a fresh clone every file has the time of
+# the checkout, so a normal prerequisite would make a cached result look older than its inputs
+# and redo it. A result is made only when it is missing; to redo one, remove it (the run folders
+# record the code version and settings that made them). `make -f data.mk -n` lists what is missing.
+
 VENV := .venv
 SOFTREGEN := $(VENV)/bin/softregen
 PY := $(VENV)/bin/python
@@ -22,9 +27,9 @@ DATA_TARGETS += data/sim_fidelity/3d.json
 all: $(DATA_TARGETS)
 
 # The best-moving body of Voxelyze's 3D reference set, as a .vxa for pictures and VoxCad.
-data/morphologies/walker.vxa: reference/voxelyze/voxelyze_3d_calibration.json
+data/morphologies/walker.vxa: | reference/voxelyze/voxelyze_3d_calibration.json
 	mkdir -p $(@D)
-	$(SOFTREGEN) convert "$<#3d-1-047" $@
+	$(SOFTREGEN) convert "$(firstword $|)#3d-1-047" $@
 
 # --- evolution (issue 5; Figs. 3-4). Each run folder is made, or resumed, by `softregen
 # evolve`; each run's best robot is then simulated with its trajectory recorded. Most runs are
@@ -79,15 +84,15 @@ REGEN_TRAIN = $(SOFTREGEN) train-regen --largest-component --threads 1 --checkpo
 # legged-038's loss agrees to 1.2e-6 over its first 40 steps).
 REGEN_BEFORE_11 = --last-layer-init normal --seed-placement centre --max-restarts 0 --dead-patience 0
 
-$(REGEN)/legged-038/model.pt: $(LEGGED)
-	$(REGEN_TRAIN) $(REGEN_BEFORE_11) "$<#3d-legged-11-038" --seed 0 --steps 1500 --out $(@D)
-$(REGEN)/legged-025/model.pt: $(LEGGED)
-	$(REGEN_TRAIN) $(REGEN_BEFORE_11) "$<#3d-legged-11-025" --seed 1 --steps 1500 --out $(@D)
-$(REGEN)/walker-047/model.pt: $(BLOBS)
-	$(REGEN_TRAIN) $(REGEN_BEFORE_11) "$<#3d-1-047" --seed 0 --steps 3000 --stop-similarity 0.9999 --out $(@D)
+$(REGEN)/legged-038/model.pt: | $(LEGGED)
+	$(REGEN_TRAIN) $(REGEN_BEFORE_11) "$(firstword $|)#3d-legged-11-038" --seed 0 --steps 1500 --out $(@D)
+$(REGEN)/legged-025/model.pt: | $(LEGGED)
+	$(REGEN_TRAIN) $(REGEN_BEFORE_11) "$(firstword $|)#3d-legged-11-025" --seed 1 --steps 1500 --out $(@D)
+$(REGEN)/walker-047/model.pt: | $(BLOBS)
+	$(REGEN_TRAIN) $(REGEN_BEFORE_11) "$(firstword $|)#3d-1-047" --seed 0 --steps 3000 --stop-similarity 0.9999 --out $(@D)
 
-$(REGEN)/%/eval.json: $(REGEN)/%/model.pt
-	$(SOFTREGEN) regrow $< --damage all --trials 8 --steps 200 --grow-steps 60 --stability-steps 1000 \
+$(REGEN)/%/eval.json: | $(REGEN)/%/model.pt
+	$(SOFTREGEN) regrow $(firstword $|) --damage all --trials 8 --steps 200 --grow-steps 60 --stability-steps 1000 \
 	  --locomotion --out $@
 
 # --- evolutionary regeneration (paper section 4.1; Table 1, Fig. 5) -------------------------
@@ -99,16 +104,16 @@ REGEN_EVO_GENERATIONS ?= 100
 REGEN_EVOLVE = $(SOFTREGEN) regen-evolve --largest-component --population 1000 \
   --generations $(REGEN_EVO_GENERATIONS) --seed 0 --quiet --locomotion
 
-$(REGEN_EVO)/legged-038/locomotion.json: $(LEGGED)
-	$(REGEN_EVOLVE) "$<#3d-legged-11-038" --out $(@D)
-$(REGEN_EVO)/legged-025/locomotion.json: $(LEGGED)
-	$(REGEN_EVOLVE) "$<#3d-legged-11-025" --out $(@D)
-$(REGEN_EVO)/walker-047/locomotion.json: $(BLOBS)
-	$(REGEN_EVOLVE) "$<#3d-1-047" --out $(@D)
+$(REGEN_EVO)/legged-038/locomotion.json: | $(LEGGED)
+	$(REGEN_EVOLVE) "$(firstword $|)#3d-legged-11-038" --out $(@D)
+$(REGEN_EVO)/legged-025/locomotion.json: | $(LEGGED)
+	$(REGEN_EVOLVE) "$(firstword $|)#3d-legged-11-025" --out $(@D)
+$(REGEN_EVO)/walker-047/locomotion.json: | $(BLOBS)
+	$(REGEN_EVOLVE) "$(firstword $|)#3d-1-047" --out $(@D)
 
 # --- simulator fidelity (issue 3): softregen.sim against Voxelyze's own results for the four
 # reference files; one run writes all four JSON files.
-data/sim_fidelity/3d.json: $(wildcard reference/voxelyze/*_calibration.json) $(wildcard softregen/sim/*.py)
+data/sim_fidelity/3d.json: | $(wildcard reference/voxelyze/*_calibration.json)
 	$(PY) bench/sim_fidelity.py --out $(@D)
 
 # --- the paper's experiment end to end (issue 13): evolved targets, regrown both ways --------
@@ -186,9 +191,33 @@ $(addprefix $(REGEN)/,$(addsuffix /model.pt,$(PAPER_TARGETS))): $(REGEN)/%/model
 	@$(call target_ready,$*)
 	$(REGEN_TRAIN) $(TARGETS_DIR)/$*.vxa --seed 0 --out $(@D)
 
+# --- the paper's evolution statistics at its own number of runs (issue 25; Figs. 3b and 4b) -----
+# One command per figure runs its whole campaign (softregen.campaign), two runs at a time, one
+# core each:
+#   SOFTREGEN_THREADS=1 OMP_NUM_THREADS=1 nice -n 19 make -f data.mk -j2 paper-fig3b paper-fig4b
+# fig3b: 10 ff + 10 LSTM 2D runs of 300 x 500 (2d_<network>_p300_g500_s<seed>); fig4b: 24 + 24
+# 3D runs of 100 x 300 with the voxel cost and the robust fitness
+# (robust_3d_<network>_p100_g300_s<seed>). The runs still to do are read from the run folders'
+# own records (`softregen campaign NAME --pending`), never from file times, so `make -n` on a
+# fresh clone lists only them; each one resumes from its checkpoint, and a run another process
+# is writing is refused (its run.lock). CAMPAIGN_RUNS=N stops at seeds 0 .. N-1 of each network.
+# On a Ray cluster: `softregen campaign fig4b --address ADDR` sends whole runs to it.
+# `make -f data.mk paper-status` shows every run's generation, hours spent and left.
+CAMPAIGN_RUNS ?=
+campaign_pending = $(if $(wildcard $(SOFTREGEN)),$(shell $(SOFTREGEN) campaign $(1) --pending \
+  $(if $(CAMPAIGN_RUNS),--runs-per-network $(CAMPAIGN_RUNS))),$(error $(SOFTREGEN) is missing: run `make venv` first))
+.PHONY: paper-fig3b paper-fig4b
+# (asked only when a campaign is among the goals: each ask starts the package)
+paper-fig3b: $(addprefix campaign/fig3b/,$(if $(filter paper-fig3b,$(MAKECMDGOALS)),$(call campaign_pending,fig3b)))
+paper-fig4b: $(addprefix campaign/fig4b/,$(if $(filter paper-fig4b,$(MAKECMDGOALS)),$(call campaign_pending,fig4b)))
+campaign/%:
+	$(SOFTREGEN) campaign $(firstword $(subst /, ,$*)) --only $(notdir $*) --quiet
+
 .PHONY: paper-evolution paper-regen-evolve paper-regen paper-pipeline paper-status
 paper-status:  # where each run stands, with the hours left at its rate so far
 	@$(PY) -c "from softregen import paper; print(paper.pipeline_status().to_string(index=False))"
+	@$(SOFTREGEN) campaign fig3b --status
+	@$(SOFTREGEN) campaign fig4b --status
 paper-evolution: $(addsuffix /best_trajectory.npz,$(EVO_ROBUST))
 paper-regen-evolve: $(addsuffix /locomotion.json,$(REGEN_EVO_PAPER))
 paper-regen: $(addprefix $(REGEN)/,$(addsuffix /eval.json,$(PAPER_TARGETS)))
@@ -221,6 +250,6 @@ $(EVO)/side_%/best.vxa:
 	  --fitness-ensemble 2 --fitness-reduce min --fitness-rescore 0.2 --out $(@D)
 	$(SOFTREGEN) grow $(@D) --out $@
 
-$(REGEN_EVO)/side_%_ff/locomotion.json: $(EVO)/side_%/best.vxa
-	$(SOFTREGEN) regen-evolve $< --grown-by $(EVO)/side_$*/best_genome.npz --network ff --population 1000 \
+$(REGEN_EVO)/side_%_ff/locomotion.json: | $(EVO)/side_%/best.vxa
+	$(SOFTREGEN) regen-evolve $(firstword $|) --grown-by $(EVO)/side_$*/best_genome.npz --network ff --population 1000 \
 	  --generations $(SIDE_REGEN_GENERATIONS) --damage left --seed 0 --world side --quiet --locomotion --out $(@D)

@@ -893,8 +893,85 @@ def _cmd_pick_targets(args):
 
 # --- registry -----------------------------------------------------------------------------
 
+# --- campaign (the paper's evolution statistics at its own number of runs, Figs. 3b and 4b) --
+
+def _add_campaign(sub):
+    p = sub.add_parser(
+        "campaign", help="run every evolution run of Fig. 3b or 4b at the paper's scale (resumable)",
+        description="Run, resume or report the evolution runs of one figure at the paper's design (softregen.campaign): "
+                    "fig3b, 10 + 10 2D runs of 300 x 500; fig4b, 24 + 24 3D runs of 100 x 300 with the voxel cost "
+                    "and the robust fitness. Finished runs are skipped (read from their folders' records), unfinished "
+                    "ones resume from their checkpoints, and a run being written by another process is refused.")
+    p.add_argument("name", choices=("fig3b", "fig4b"), help="the figure whose runs to make")
+    p.add_argument("--data", default="data/evolution", metavar="DIR", help="folder of the run folders (default data/evolution)")
+    p.add_argument("--runs-per-network", type=int, default=None, metavar="N",
+                   help="seeds 0 .. N-1 of each network (default: the paper's, 10 for fig3b and 24 for fig4b)")
+    p.add_argument("--jobs", type=int, default=2, help="runs at a time on this machine, one core each (default 2)")
+    p.add_argument("--only", nargs="+", default=None, metavar="RUN",
+                   help="run only these run folders of the campaign, one after another in this process")
+    p.add_argument("--address", default=None,
+                   help="send whole runs to the Ray cluster at this address (default: $RAY_ADDRESS if set)")
+    p.add_argument("--session-generations", type=int, default=10, metavar="G",
+                   help="with a Ray cluster: generations per session, after which a run's files come back (default 10)")
+    p.add_argument("--pending", action="store_true", help="print the run folders still to do, one per line, and stop")
+    p.add_argument("--status", action="store_true", help="print each run's generation, hours spent and left, and stop")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_campaign)
+
+
+def _cmd_campaign(args):
+    import os
+
+    from . import campaign, evolve
+
+    camp = campaign.campaign(args.name)
+    n = args.runs_per_network
+    if n is not None and not 1 <= n <= 1000:
+        raise UserError(f"--runs-per-network must be from 1 to 1000, got {n}")
+    if args.jobs < 1:
+        raise UserError(f"--jobs must be >= 1, got {args.jobs}")
+    if args.session_generations < 1:
+        raise UserError(f"--session-generations must be >= 1, got {args.session_generations}")
+    root = Path(args.data)
+    if args.status:
+        table = campaign.status(camp, root, n)
+        print(table.to_string(index=False))
+        print(campaign.summary(table))
+        return 0
+    todo = campaign.pending(camp, root, n)
+    if args.pending:
+        print("\n".join(r.name for r in todo))
+        return 0
+    if args.only:
+        design = {r.name: r for r in camp.runs(max(n or 0, 1000))}
+        unknown = [name for name in args.only if Path(name).name not in design]
+        if unknown:
+            raise UserError(f"{unknown[0]} is not a run of campaign {args.name} (its folders are named like "
+                            f"{camp.runs()[0].name})")
+        todo = [design[Path(name).name] for name in args.only]
+    address = args.address or os.environ.get("RAY_ADDRESS")
+    try:
+        if address:
+            states = campaign.run_ray(camp, root, address=address, runs=todo,
+                                      session_generations=args.session_generations, progress=not args.quiet)
+        elif args.only:
+            states = [campaign.run_one(r, root, progress=not args.quiet) for r in todo]
+        else:
+            states = campaign.run_local(camp, root, jobs=args.jobs, runs=todo)
+    except evolve.RunFolderError as e:
+        raise UserError(str(e)) from None
+    left = [r.name for r, s in zip(todo, states) if not s.complete]
+    if left:  # stopped by a SIGTERM: make must not take these runs as done
+        print(f"softregen campaign: {len(left)} run(s) interrupted ({', '.join(left)}): rerun the same command "
+              "to resume", file=sys.stderr)
+        return 1
+    print(f"campaign {args.name}: {len(todo)} run(s) done; "
+          + campaign.summary(campaign.status(camp, root, n)).split(": ", 1)[1])
+    return 0
+
+
 SUBCOMMANDS = [_add_info, _add_convert, _add_simulate, _add_evolve, _add_grow, _add_train_regen, _add_regrow,
-               _add_regen_evolve, _add_pick_targets, _add_view]
+               _add_regen_evolve, _add_pick_targets, _add_view, _add_campaign]
 
 
 def build_parser() -> argparse.ArgumentParser:

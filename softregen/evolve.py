@@ -41,8 +41,10 @@ residual settling motion; ``settle_early=False`` simulates the full settle as Vo
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
+import os
 import time
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
@@ -226,6 +228,48 @@ RESCORE_RULE = (
 
 class RunFolderError(ValueError):
     """The output folder holds something other than this run."""
+
+
+class RunBusy(RunFolderError):
+    """Another process is writing the run folder (it holds the folder's run.lock)."""
+
+
+LOCK_NAME = "run.lock"  # in a run folder while a process writes it (not versioned)
+_HELD: dict = {}  # run folder -> [open lock file, depth]: the locks this process holds
+
+
+@contextlib.contextmanager
+def run_lock(out):
+    """Hold an exclusive lock on run folder ``out`` (an flock of its run.lock, which the system
+    releases when the process dies, however it dies) for as long as the block runs; a second
+    process gets ``RunBusy`` at once. Re-entrant within one process."""
+    import fcntl
+
+    out = Path(out).resolve()
+    if out in _HELD:
+        _HELD[out][1] += 1
+    else:
+        out.mkdir(parents=True, exist_ok=True)
+        f = open(out / LOCK_NAME, "a+")
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            f.close()
+            raise RunBusy(f"{out} is being written by another process (it holds {LOCK_NAME}); "
+                          "wait for it to finish or stop it (SIGTERM stops a run after its generation)") from None
+        f.seek(0)
+        f.truncate()
+        f.write(f"{os.getpid()}\n")
+        f.flush()
+        _HELD[out] = [f, 1]
+    try:
+        yield out
+    finally:
+        _HELD[out][1] -= 1
+        if not _HELD[out][1]:
+            f = _HELD.pop(out)[0]
+            fcntl.flock(f, fcntl.LOCK_UN)
+            f.close()
 
 
 # --- the files of a run folder ---------------------------------------------------------------
@@ -475,12 +519,17 @@ def run(config: EvolutionConfig, seed: int, out, *, backend=None, progress: bool
 
     ``backend`` evaluates bodies (default: this process, with the config's fitness
     function). ``stop_after`` ends the session after that many generations, as a kill
-    would (tests use it); calling ``run`` again continues.
+    would (tests use it); calling ``run`` again continues. The folder is locked while the run
+    writes it (``run_lock``): a second process on the same folder gets ``RunBusy``.
     """
+    out = Path(out)
+    with run_lock(out):
+        return _run_locked(config, seed, out, backend, progress, stop_after, backend_info)
+
+
+def _run_locked(config, seed, out: Path, backend, progress, stop_after, backend_info) -> Path:
     from tqdm.auto import tqdm
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     gcfg, params = config.growth_config(), config.ga_params()
     if (out / "config.json").exists():
         old_cfg, old_seed = _read_config(out)
@@ -489,7 +538,7 @@ def run(config: EvolutionConfig, seed: int, out, *, backend=None, progress: bool
                 f"{out} holds a run with a different config or seed (seed {old_seed}, "
                 f"{old_cfg}); use another --out folder")
     else:
-        if any(out.iterdir()):
+        if any(p.name != LOCK_NAME for p in out.iterdir()):
             raise RunFolderError(f"{out} is not empty and holds no evolution run; use an empty or new folder")
         provenance.atomic_write_json(out / "config.json", {
             "config": config.to_dict(), "seed": seed, "growth": gcfg.to_dict(),
