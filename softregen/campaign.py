@@ -64,8 +64,8 @@ class Campaign:
 
     @classmethod
     def tiny(cls, runs_per_network: int = 2, **overrides) -> "Campaign":
-        """A toy campaign for tests: 2D, population 6 x 3 generations, the stand-in fitness."""
-        settings = {"fitness": "stand-in", **overrides}
+        """A toy campaign for tests: 2D, population 6 x 3 generations, 0.01 s simulated."""
+        settings = {"sim_time": 0.01, "settle_time": 0.005, **overrides}
         return cls("tiny", 2, "tiny_2d", 6, 3, runs_per_network=runs_per_network, minimum=runs_per_network,
                    overrides=tuple(sorted(settings.items())))
 
@@ -155,18 +155,19 @@ def pending(camp: Campaign, root, runs_per_network: int | None = None) -> list[R
     return [r for r, _ in started] + [r for r, s in todo if not s.started]
 
 
-def finish(path: Path, dim: int) -> None:
+def finish(path: Path) -> None:
     """What ``softregen grow RUN --out best.vxa --trajectory best_trajectory.npz`` writes for a
-    finished run: its best robot as a .vxa, then its trajectory (the campaign's completion mark)."""
+    finished run: its best robot as a .vxa, then its trajectory (the campaign's completion mark),
+    simulated at the run's own settings."""
     from . import morphology
 
     result = evolve.load_run(path)
     body = result.best["morphology"][int(result.best["best_generation"])]
-    settings = {"sim_time": 1.25, "settle_time": 1.0} if dim == 2 else {}
-    tmp = path / "best.vxa.tmp"
-    morphology.write_vxa(body, tmp, **settings)
-    os.replace(tmp, path / "best.vxa")
-    evolve.save_trajectory(path / "best_trajectory.npz", body, dim)
+    cfg = result.config
+    toy = {k: v for k, v in (("sim_time", cfg.sim_time), ("settle_time", cfg.settle_time)) if v is not None}
+    vxa = {"sim_time": 1.25, "settle_time": 1.0} if cfg.dim == 2 else {}
+    morphology.write_vxa(body, path / "best.vxa", **{**vxa, **toy})
+    evolve.save_trajectory(path / "best_trajectory.npz", body, cfg.dim, **toy)
 
 
 def run_one(run: Run, root, *, progress: bool = False, stop_after: int | None = None) -> RunState:
@@ -177,7 +178,7 @@ def run_one(run: Run, root, *, progress: bool = False, stop_after: int | None = 
         if not run_state(run, root).complete:
             evolve.run(run.config(), run.seed, path, progress=progress, stop_after=stop_after)
             if json.loads((path / "provenance.json").read_text()).get("status") == "complete":
-                finish(path, run.campaign.dim)
+                finish(path)
     return run_state(run, root)
 
 
@@ -223,7 +224,7 @@ SHIPPED = ("config.json", "provenance.json", "generations.csv", "best.npz", "bes
            "checkpoint.npz")  # what a session needs to resume a run
 
 
-def _session(config: dict, seed: int, dim: int, files: dict, generations: int) -> dict:
+def _session(config: dict, seed: int, files: dict, generations: int) -> dict:
     """Runs on a Ray worker: a run folder rebuilt from ``files``, evolved for up to
     ``generations`` more generations (finished if it completes), and every file of it returned."""
     import tempfile
@@ -236,7 +237,7 @@ def _session(config: dict, seed: int, dim: int, files: dict, generations: int) -
         evolve.run(evolve.EvolutionConfig.from_dict(config), seed, out, progress=False, stop_after=generations,
                    backend_info={"name": "local", "on": "ray worker (softregen.campaign.run_ray)"})
         if json.loads((out / "provenance.json").read_text()).get("status") == "complete":
-            finish(out, dim)
+            finish(out)
         return {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
 
 
@@ -292,7 +293,7 @@ def run_ray(camp: Campaign, root, *, address: str, runs: list[Run] | None = None
 
 def _submit(remote, r: Run, path: Path, generations: int):
     files = {n: (path / n).read_bytes() for n in SHIPPED if (path / n).exists()}
-    return remote.remote(r.config().to_dict(), r.seed, r.campaign.dim, files, generations)
+    return remote.remote(r.config().to_dict(), r.seed, files, generations)
 
 
 # --- status -----------------------------------------------------------------------------------
