@@ -15,11 +15,13 @@
 # bootstrapped 95 % confidence interval, feed-forward vs recurrent; (c) evolution against
 # random genomes on one longer run; (d) the evolved robots moving.
 #
-# At `SCALE=cached` the runs are read from `data/evolution/` (made by `softregen evolve`; see
-# `data/MANIFEST.md` for their scale). Panels (a) and (c) use one run at the paper's scale
-# (population 300, 500 generations) where it is cached, else a shorter one; panels (b) and (d)
-# use the small-scale ff and LSTM runs (the paper: 10 runs of 300 x 500).
-# At `SCALE=tiny` four toy runs with a very short simulated time are made in a scratch folder.
+# At `SCALE=cached` the runs are read from `data/evolution/`: panels (b) and (d) use the
+# campaign of the paper's design (`make -f data.mk paper-fig3b`, `softregen.campaign`: 10
+# feed-forward and 10 LSTM runs of 300 x 500, `2d_<network>_p300_g500_s<seed>`), as many of its
+# runs as are made so far (the legend and the table say how many; `data/MANIFEST.md` how long
+# they took); panels (a) and (c) use its seed-0 feed-forward run. At `SCALE=tiny` four toy runs
+# with a very short simulated time are made in a scratch folder (a quick check of the code, not
+# the figure).
 
 # %% tags=["parameters"]
 from softregen import paper
@@ -33,22 +35,21 @@ import pandas as pd
 
 from softregen import render
 
-REBUILD = "make -f data.mk evolution-2d"
+REBUILD = "make -f data.mk paper-fig3b"
 LONG_RUNS = ("2d_ff_p300_g500_s0", "demo_2d_ff_p50_g30_s0")  # for (a) and (c), first finished one
 NETWORKS = {"ff": "feed forward", "lstm": "recurrent (LSTM)"}
 COLOURS = {"ff": "tab:blue", "lstm": "tab:red"}
 
-# paper.load_evolution keeps only finished runs (a run still going would cut every curve short).
+# The campaign's runs, finished or not (the curves' means are over the finished ones).
+runs = paper.load_campaign("fig3b", SCALE, name="fig_evolution_2d", networks=NETWORKS,
+                           population=6, generations=3, sim_time=0.03, settle_time=0.02)
 if SCALE == "tiny":
-    runs = paper.load_evolution(2, SCALE, name="fig_evolution_2d", networks=NETWORKS,
-                                population=6, generations=3, sim_time=0.03, settle_time=0.02)
     root = runs[0].path.parent
     demo = runs[0]  # 2d_ff_s0
 else:
     root = paper.data_dir() / "evolution"
     finished = [root / n for n in LONG_RUNS if (root / n / "best_trajectory.npz").exists()]
     demo = paper.load_evolution_run(finished[0] if finished else root / LONG_RUNS[-1])
-    runs = paper.load_evolution(2, SCALE, exclude=LONG_RUNS)
 pd.DataFrame([{"run": r.path.name, "network": r.config.network, "seed": r.seed,
                "population": r.config.population, "generations done": len(r.generations),
                "of": r.config.generations, "best fitness": r.generations["best_so_far"].iloc[-1]}
@@ -70,10 +71,16 @@ paper.save_figure(fig, "fig3a_development_2d")
 
 # %% [markdown]
 # ## (b) Fitness over generations: feed forward vs recurrent
-# Best fitness so far (distance in voxel lengths), mean over runs with a bootstrapped 95 % CI.
+# Best fitness so far (distance in voxel lengths): every run thin, and the mean over each
+# network's finished runs with its 95 % bootstrap band (10,000 resamples of the runs). The table's
+# last row compares the two at the last generation (feed forward minus LSTM: the difference of
+# means with its bootstrap CI and a Mann-Whitney U p-value) and reads the paper's finding by the
+# CI: the paper found the LSTM "slightly" fitter over ten runs each (section 3.1). With fewer
+# than five finished runs a side the comparison is not resolved (`softregen.comparison`).
 
 # %%
-paper.fitness_figure(runs, NETWORKS, COLOURS, "fig3b_fitness_2d", title="(b) 2D fitness, mean and 95% CI")
+paper.fitness_figure(runs, NETWORKS, COLOURS, "fig3b_fitness_2d", title="(b) 2D fitness, mean and 95% CI",
+                     paper_better="lstm", paper_runs=10)
 
 # %% [markdown]
 # ## (c) Evolution against random genomes
@@ -99,6 +106,13 @@ paper.save_figure(fig, "fig3c_evolution_vs_random_2d")
 pd.DataFrame([{"run": demo.path.name, "random best": random_best, "random median": random_median,
                "evolved best": t["best"].iloc[-1],
                "evolved / random best": t["best"].iloc[-1] / random_best if random_best > 0 else np.nan}])
+
+# %% [markdown]
+# ## (d) Every run's best robot
+# The best sheet of each run (feed forward first, then LSTM), its seed and best fitness.
+
+# %%
+paper.best_robots_gallery(runs, NETWORKS, "fig3d_best_robots_2d", title="(d) each run's best robot, 2D")
 
 # %% [markdown]
 # ## (d) The evolved robots moving

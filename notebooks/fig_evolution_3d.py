@@ -15,11 +15,16 @@
 # bootstrapped 95 % CI, feed-forward vs recurrent; (c) the best grown robots and how they move;
 # then a check of how much of each best robot's distance was luck (fitness is chaotic in 3D).
 #
-# At `SCALE=cached` the runs are read from `data/evolution/` (made by `softregen evolve`; see
-# `data/MANIFEST.md` for their scale). Panel (b) compares small-scale ff and LSTM runs (the
-# paper: 24 runs of 100 x 300); a run at the paper's scale, where one is cached and finished,
-# gives panel (a) and comes first in (c). At `SCALE=tiny` four toy runs with a very short
-# simulated time are made in a scratch folder.
+# At `SCALE=cached` the runs are read from `data/evolution/`. Panels (b) and (d) use the campaign
+# of the paper's design (`make -f data.mk paper-fig4b`, `softregen.campaign`: 24 feed-forward and
+# 24 LSTM runs of 100 x 300 with the voxel cost, `robust_3d_<network>_p100_g300_s<seed>`), as many
+# of its runs as are made so far (the legend and the table say how many; `data/MANIFEST.md` how
+# long they took). Its fitness is the project's robust one: the top 20 % of each generation
+# rescored at three time-step fractions and selected on the median (`softregen.evolve.RESCORE_RULE`),
+# since a single run of a chaotic hopper is luck (see the last section). The run at the paper's
+# scale with the paper's single-run fitness, `3d_ff_p100_g300_s0`, gives panel (a) and comes
+# first in (c). At `SCALE=tiny` four toy runs with a very short simulated time are made in a
+# scratch folder (a quick check of the code, not the figure).
 
 # %% tags=["parameters"]
 from softregen import paper
@@ -33,20 +38,19 @@ import pandas as pd
 
 from softregen import evolve, render
 
-REBUILD = "make -f data.mk evolution-3d"
+REBUILD = "make -f data.mk paper-fig4b"
 LONG_RUNS = ("3d_ff_p100_g300_s0",)  # at the paper's scale, kept out of (b)
 NETWORKS = {"ff": "feed forward", "lstm": "recurrent (LSTM)"}
 COLOURS = {"ff": "tab:blue", "lstm": "tab:red"}
 
-# paper.load_evolution keeps only finished runs (a run still going would cut every curve short).
+# The campaign's runs, finished or not (the curves' means are over the finished ones).
+runs = paper.load_campaign("fig4b", SCALE, name="fig_evolution_3d", networks=NETWORKS,
+                           population=4, generations=2, sim_time=0.01, settle_time=0.005)
 if SCALE == "tiny":
-    runs = paper.load_evolution(3, SCALE, name="fig_evolution_3d", networks=NETWORKS,
-                                population=4, generations=2, sim_time=0.01, settle_time=0.005)
     root = runs[0].path.parent
     long_runs = []
 else:
     root = paper.data_dir() / "evolution"
-    runs = paper.load_evolution(3, SCALE, exclude=LONG_RUNS)
     long_runs = [paper.load_evolution_run(root / n) for n in LONG_RUNS if (root / n / "best_trajectory.npz").exists()]
 run_paths = [r.path for r in runs]
 pd.DataFrame([{"run": r.path.name, "network": r.config.network, "seed": r.seed,
@@ -76,11 +80,30 @@ paper.save_figure(fig, "fig4a_development_3d")
 
 # %% [markdown]
 # ## (b) Fitness over generations: feed forward vs recurrent
-# Best fitness so far (distance minus voxel cost), mean over runs with a bootstrapped 95 % CI.
+# Best fitness so far (robust distance minus voxel cost): every run thin, and the mean over each
+# network's finished runs with its 95 % bootstrap band (10,000 resamples of the runs). The table's
+# last row compares the two at the last generation (feed forward minus LSTM: the difference of
+# means with its bootstrap CI and a Mann-Whitney U p-value) and reads the paper's finding by the
+# CI: the paper found feed forward fitter over 24 runs each (section 3.2). With fewer than five
+# finished runs a side the comparison is not resolved (`softregen.comparison`).
 
 # %%
 paper.fitness_figure(runs, NETWORKS, COLOURS, "fig4b_fitness_3d", title="(b) 3D fitness, mean and 95% CI",
-                     ylabel="best fitness (distance - voxel cost)")
+                     ylabel="best fitness (distance - voxel cost)", paper_better="ff", paper_runs=24)
+
+# %% [markdown]
+# ## (d) Every run's best robot, planar or three-dimensional
+# The paper splits its 3D robots into a two-dimensional group, whose planar bodies evolution
+# found, and a three-dimensional group (section 3.2). Our rule (`softregen.morphology.body_group`):
+# a body is planar when it is one voxel thick along some axis (its bounding box is one voxel
+# along x, y or z), three-dimensional otherwise. Each run's best body, with its group, and the
+# counts per network.
+
+# %%
+gallery = paper.best_robots_gallery(runs, NETWORKS, "fig4d_best_robots_3d", title="(d) each run's best robot, 3D")
+groups = gallery.groupby(["network", "group"]).size().unstack(fill_value=0)
+paper.save_table(groups.reset_index(), "fig4d_groups_3d")
+groups
 
 # %% [markdown]
 # ## (c) The evolved robots and how they move

@@ -100,6 +100,17 @@ for dim in (2, 3):
         add(topic, "", f"best fitness reached, mean of {NETWORKS[net]} runs", float(curve["mean"].iloc[-1]),
             f"{curve['mean'].iloc[-1]:.3g} [{curve['low'].iloc[-1]:.3g}, {curve['high'].iloc[-1]:.3g}]",
             body=f"{int(curve['runs'].iloc[0])} runs", scale=f"{len(curve)} generations, 95 % CI")
+# The campaigns of the paper's design (softregen.campaign; Figs. 3b and 4b): feed forward against
+# LSTM at the last generation over the finished runs, read against the paper's finding by the
+# bootstrap CI of the difference ("not resolved" below five finished runs a side).
+for dim, name, better, n in ((2, "fig3b", "lstm", 10), (3, "fig4b", "ff", 24)):
+    camp_runs = evolution[dim] if SCALE == "tiny" else paper.load_campaign(name)
+    c = paper.compare_networks(camp_runs, NETWORKS, paper_better=better, paper_runs=n)
+    text = (f"{c['reading']}: no finished runs on both sides yet" if c["difference"] is None else
+            f"{c['reading']}: {c['difference']:.3g} [{c['low']:.3g}, {c['high']:.3g}], Mann-Whitney p = {c['p_mwu']:.2g}")
+    add(f"evolution-{dim}d", "", "feed forward minus LSTM, last generation", c["difference"], text,
+        body=f"campaign {name}: {c['runs']} finished runs (of {n} + {n})",
+        scale=f"{camp_runs[0].config.population} x {camp_runs[0].config.generations} per run, 95 % bootstrap CI")
 # The rescored paper-scale 3D runs the regeneration targets come from (paper-evolution), finished or not.
 for run in (paper.load_robust_runs() if SCALE == "cached" else []):
     done = f"{len(run.generations)} of {run.config.generations} generations"

@@ -725,22 +725,20 @@ def save_trajectory(path, body: np.ndarray, dim: int, **kwargs) -> dict:
 
 
 def fitness_curve(tables, column: str = "best_so_far", confidence: float = 0.95) -> "object":
-    """Mean over runs of one generations.csv column, with a bootstrapped confidence interval.
+    """Mean over runs of one generations.csv column, with a bootstrapped confidence interval
+    (``softregen.comparison.bootstrap_band``: 10,000 resamples of the runs, seeded).
 
     ``tables`` are the runs' generation tables (pandas DataFrames); runs of different
     lengths are cut to the shortest. Returns a DataFrame: generation, mean, low, high, runs.
     """
     import pandas as pd
 
-    from .metrics import bootstrap_ci
+    from .comparison import bootstrap_band, curves
 
-    tables = [t for t in tables if len(t)]
-    if not tables:
-        raise ValueError("fitness_curve needs at least one run with a finished generation")
-    n = min(len(t) for t in tables)
-    values = np.stack([t[column].to_numpy()[:n] for t in tables])  # (runs, generations)
-    rows = []
-    for g in range(n):
-        est, lo, hi = bootstrap_ci(values[:, g], confidence=confidence, seed=g)
-        rows.append({"generation": g, "mean": est, "low": lo, "high": hi, "runs": len(tables)})
-    return pd.DataFrame(rows)
+    try:
+        values = curves(tables, column)
+    except ValueError:
+        raise ValueError("fitness_curve needs at least one run with a finished generation") from None
+    mean, low, high = bootstrap_band(values, confidence=confidence)
+    return pd.DataFrame({"generation": np.arange(values.shape[1]), "mean": mean, "low": low, "high": high,
+                         "runs": len(values)})

@@ -106,6 +106,19 @@ def num_voxels(m) -> int:
     return int(np.count_nonzero(validate(m)))
 
 
+PLANAR, THREE_D = "planar", "three-dimensional"  # the paper's two groups of 3D robots (section 3.2)
+
+
+def body_group(m) -> str:
+    """The paper's split of 3D robots (section 3.2) by a stated rule: ``"planar"`` when the body
+    is one voxel thick along some axis (its bounding box is 1 voxel along x, y or z), else
+    ``"three-dimensional"``; ``"empty"`` for a body with no voxels."""
+    arr = validate(m)
+    if not arr.any():
+        return "empty"
+    return PLANAR if min(crop(arr).shape) == 1 else THREE_D
+
+
 def crop(m) -> np.ndarray:
     """Smallest box holding every non-empty voxel (an empty body stays its own shape)."""
     arr = validate(m)

@@ -93,8 +93,10 @@ def save_table(df, name: str, floatfmt: str = ".3g") -> Path:
 
 
 def plot_fitness_by_network(ax, runs, labels: dict, colours: dict):
-    """Best fitness so far over generations, mean over the runs of each network with a
-    bootstrapped 95 % CI (Figs. 3b and 4b); returns the final values as a table.
+    """Best fitness so far over generations (Figs. 3b, 4b, the side-view figure): every run as a
+    thin line, and the mean over each network's finished runs with its 95 % bootstrap band
+    (``softregen.comparison``; all runs, cut to the shortest, when none has finished). Returns
+    the final values as a table, one row per network.
 
     ``runs``: ``EvolutionRun`` (or ``evolve.RunResult``) objects; ``labels`` and ``colours``: by
     network name.
@@ -102,32 +104,149 @@ def plot_fitness_by_network(ax, runs, labels: dict, colours: dict):
     import pandas as pd
 
     rows = []
-    for net, c in fitness_by_network(runs, labels).items():
-        label, n = labels[net], int(c["runs"].iloc[0])
-        ax.plot(c["generation"], c["mean"], color=colours[net], label=f"{label} ({n} runs)")
+    for net, label in labels.items():
+        mine = [r for r in runs if r.config.network == net and len(r.generations)]
+        if not mine:
+            continue
+        finished = [r for r in mine if len(r.generations) == r.config.generations]
+        for r in mine:
+            g = r.generations
+            ax.plot(g["generation"], g["best_so_far"], color=colours[net], lw=0.6, alpha=0.35)
+        c = fitness_by_network(finished or mine, {net: label})[net]
+        more = len(mine) - len(finished)
+        if finished:
+            note = _runs(len(finished)) + (f"; {more} unfinished, thin only" if more else "")
+        else:
+            note = f"no finished run: mean of {more} unfinished, to generation {len(c) - 1}"
+        ax.plot(c["generation"], c["mean"], color=colours[net], lw=1.8, label=f"{label} ({note})")
         ax.fill_between(c["generation"], c["low"], c["high"], color=colours[net], alpha=0.25, lw=0)
-        rows.append({"network": label, "runs": n, "generations": len(c),
+        rows.append({"network": label, "runs": len(finished), "unfinished": more,
+                     "mean over": "finished runs" if finished else "unfinished runs so far", "generations": len(c),
                      "final mean best": c["mean"].iloc[-1], "CI low": c["low"].iloc[-1],
                      "CI high": c["high"].iloc[-1]})
     ax.set_xlabel("generation")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7, loc="upper left")
     return pd.DataFrame(rows)
 
 
+def _runs(n: int) -> str:
+    return f"{n} run" + ("" if n == 1 else "s")
+
+
+def compare_networks(runs, labels: dict, *, paper_better: str | None = None, paper_runs: int | None = None,
+                     column: str = "best_so_far") -> dict:
+    """The two networks of ``labels`` (first minus second) at the last generation, over their
+    finished runs: difference of means with its bootstrap CI, Mann-Whitney U p-value, and the
+    reading of the paper's finding (``paper_better``: the network the paper found fitter, over
+    ``paper_runs`` runs each) by ``softregen.comparison.reading``."""
+    from . import comparison
+
+    a, b = list(labels)[:2]
+    final = {}
+    for net in (a, b):
+        done = [r for r in runs if r.config.network == net and len(r.generations) == r.config.generations]
+        final[net] = [float(r.generations[column].iloc[-1]) for r in done]
+    out = {"compared": f"{labels[a]} minus {labels[b]}", "runs": f"{len(final[a])} + {len(final[b])}"}
+    if final[a] and final[b]:
+        d = comparison.difference(final[a], final[b])
+        out.update(difference=d["difference"], low=d["low"], high=d["high"], p_mwu=d["p_mwu"])
+        if paper_better:
+            sign = 1 if paper_better == a else -1
+            out["reading"] = comparison.reading(d["low"], d["high"], sign, d["runs_a"], d["runs_b"])
+    else:
+        out.update(difference=None, low=None, high=None, p_mwu=None)
+        if paper_better:
+            out["reading"] = "not resolved"
+    if paper_better:
+        out["paper"] = f"{labels[paper_better]} fitter" + (f" ({paper_runs} runs each)" if paper_runs else "")
+    return out
+
+
 def fitness_figure(runs, labels: dict, colours: dict, name: str, *, title: str,
-                   ylabel: str = "best fitness (voxel lengths)"):
+                   ylabel: str = "best fitness (voxel lengths)", paper_better: str | None = None,
+                   paper_runs: int | None = None):
     """The fitness-by-network panel of Figs. 3b, 4b and the side-view figure, drawn with
-    ``plot_fitness_by_network`` and saved as figures/<name>.png and its table as
-    figures/<name>.csv/.md; returns the table."""
+    ``plot_fitness_by_network`` and saved as figures/<name>.png; its table (one row per network,
+    then the last generation's comparison of the two, ``compare_networks``) as
+    figures/<name>.csv/.md. Returns the table."""
     import matplotlib.pyplot as plt
+    import pandas as pd
 
     fig, ax = plt.subplots(figsize=(5.5, 3.4))
     summary = plot_fitness_by_network(ax, runs, labels, colours)
     ax.set_ylabel(ylabel)
     ax.set_title(title, fontsize=10)
     save_figure(fig, name)
+    if len(summary) == 2:
+        c = compare_networks(runs, labels, paper_better=paper_better, paper_runs=paper_runs)
+        summary = pd.concat([summary, pd.DataFrame([{
+            "network": c["compared"], "runs": c["runs"], "final mean best": c["difference"],
+            "CI low": c["low"], "CI high": c["high"], "p (Mann-Whitney U)": c["p_mwu"],
+            **({"reading of the paper": f"{c['reading']} (paper: {c['paper']})"} if paper_better else {})}])],
+            ignore_index=True)
     save_table(summary, name)
     return summary
+
+
+def best_robots_gallery(runs, labels: dict, name: str, *, title: str, cols: int = 8):
+    """Every run's best robot (Figs. 3c-d and 4c-d from all runs), one row block per network, each
+    titled with its seed and best fitness, and, in 3D, its group by ``morphology.body_group``;
+    saved as figures/<name>.png, with a table of the runs (figures/<name>.csv/.md) that is
+    returned."""
+    import matplotlib.pyplot as plt
+    import pandas as pd
+
+    from . import morphology, render
+
+    shown = [r for net in labels for r in sorted(runs, key=lambda r: r.seed) if r.config.network == net
+             and len(r.generations)]
+    if not shown:
+        raise ValueError("best_robots_gallery needs at least one run with a finished generation")
+    rows = []
+    three_d = shown[0].config.dim == 3
+    cols = max(1, min(cols, max(sum(r.config.network == net for r in shown) for net in labels)))
+    n_rows = sum(-(-sum(r.config.network == net for r in shown) // cols) for net in labels)
+    fig = plt.figure(figsize=(1.6 * cols, 1.8 * n_rows))
+    slot = 0
+    for net, label in labels.items():
+        mine = [r for r in shown if r.config.network == net]
+        for i, r in enumerate(mine):
+            body = r.best_body
+            group = morphology.body_group(body)
+            rows.append({"network": label, "seed": r.seed, "run": r.name, "finished": r.finished,
+                         "best fitness": r.best_fitness, "generation": r.best_generation,
+                         "voxels": morphology.num_voxels(body), "group": group})
+            caption = f"{net} s{r.seed}: {r.best_fitness:.2f}" + ("" if r.finished else " *")
+            if three_d:
+                ax = fig.add_subplot(n_rows, cols, slot + i + 1, projection="3d")
+                render.voxels(ax, body, title=f"{caption}\n{group}")
+            else:
+                render.sheet(fig.add_subplot(n_rows, cols, slot + i + 1), body, title=caption)
+        slot += -(-len(mine) // cols) * cols
+    fig.suptitle(title + " (* unfinished run: its best so far)", fontsize=10)
+    fig.tight_layout()
+    save_figure(fig, name)
+    table = pd.DataFrame(rows)
+    save_table(table, name)
+    return table
+
+
+def load_campaign(campaign_name: str, scale_name: str | None = None, **toy) -> list[EvolutionRun]:
+    """The runs of campaign ``campaign_name`` (``softregen.campaign``: fig3b, fig4b) that have
+    started, finished or not, at SCALE=cached; at SCALE=tiny the toy runs of
+    ``toy_evolution_runs(**toy)``."""
+    from . import campaign
+
+    name = campaign_name
+    scale_name = scale_name or scale()
+    camp = campaign.campaign(name)
+    if scale_name == "tiny":
+        return [load_evolution_run(p) for p in toy_evolution_runs(dim=camp.dim, **toy)]
+    root = data_dir() / "evolution"
+    runs = [load_evolution_run(r.path(root)) for r in camp.runs() if (r.path(root) / "generations.csv").exists()]
+    if not runs:
+        raise CacheError(f"no run of campaign {name} under {root}; make them with: make -f data.mk paper-{name}")
+    return runs
 
 
 def toy_evolution_runs(name: str, dim: int, networks, seeds=(0, 1), **toy) -> list[Path]:

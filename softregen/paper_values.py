@@ -84,6 +84,9 @@ VALUES: tuple[PaperValue, ...] = tuple(
         PaperValue("evolution-2d", "", "best fitness reached", None,
                    "not printed (Fig. 3b plots it; LSTM slightly above feed forward)",
                    "Fig. 3b, section 3.1, paper.tex l. 184"),
+        PaperValue("evolution-2d", "", "feed forward minus LSTM, last generation", None,
+                   "LSTM fitter, \"although only slightly\" (ten runs each; no test reported)",
+                   "Fig. 3b, section 3.1, paper.tex l. 155, 184"),
         # --- evolution of 3D robots (section 3.2) ----------------------------------------------
         PaperValue("evolution-3d", "", "population", 100, "100", "section 3.2, paper.tex l. 191"),
         PaperValue("evolution-3d", "", "generations", 300, "300", "section 3.2, paper.tex l. 191"),
@@ -94,6 +97,9 @@ VALUES: tuple[PaperValue, ...] = tuple(
         PaperValue("evolution-3d", "", "best fitness reached", None,
                    "not printed (Fig. 4b plots it; feed forward above LSTM)",
                    "Fig. 4b, section 3.2, paper.tex l. 224"),
+        PaperValue("evolution-3d", "", "feed forward minus LSTM, last generation", None,
+                   "feed forward fitter (24 runs each; no test reported)",
+                   "Fig. 4b, section 3.2, paper.tex l. 223-224"),
         # --- evolutionary regeneration (section 4.1) -------------------------------------------
         PaperValue("regen-evolve", "", "population", 1000, "1,000", "section 4.1.1, paper.tex l. 240"),
         PaperValue("regen-evolve", "", "generations", 1000, "1,000", "section 4.1.1, paper.tex l. 240"),
