@@ -189,3 +189,25 @@ def test_whole_runs_on_a_ray_cluster_equal_the_local_runs(ray_cluster, tmp_path)
         np.testing.assert_array_equal(a["pos"], b["pos"])
     assert campaign.pending(camp, half) == []
     shutil.rmtree(tmp_path / "local")
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _make_dry_run(*goals) -> str:
+    softregen = Path(sys.executable).with_name("softregen")
+    out = subprocess.run(["make", "-f", "data.mk", "-n", *goals, f"SOFTREGEN={softregen}"], cwd=ROOT,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    return out.stdout
+
+
+@pytest.mark.skipif(shutil.which("make") is None, reason="make is not installed (apt-get install make)")
+def test_data_mk_redoes_no_cached_result_and_lists_only_the_pending_campaign_runs():
+    # every cached result is in git, so on a fresh clone (every file at the checkout's time) as
+    # here nothing is to be redone: file prerequisites are order-only
+    assert [line for line in _make_dry_run("all").splitlines() if not line.startswith("make: ")] == []
+    for name in ("fig3b", "fig4b"):
+        listed = [line.split("--only ")[1].split()[0] for line in _make_dry_run(f"paper-{name}").splitlines()
+                  if "--only " in line]
+        assert listed == [r.name for r in campaign.pending(campaign.campaign(name), ROOT / "data" / "evolution")]
