@@ -184,6 +184,15 @@ def run_one(run: Run, root, *, progress: bool = False, stop_after: int | None = 
 
 # --- both cores of this machine ---------------------------------------------------------------
 
+def run_or_skip(run: Run, root) -> RunState | None:
+    """``run_one``, or None when another process is writing the run (its lock is held): a
+    campaign started twice, or on two machines over one folder, shares the runs out."""
+    try:
+        return run_one(run, root)
+    except evolve.RunBusy:
+        return None
+
+
 def _init_worker(threads: int) -> None:
     os.environ["SOFTREGEN_THREADS"] = str(threads)
     os.environ["OMP_NUM_THREADS"] = "1"
@@ -191,10 +200,11 @@ def _init_worker(threads: int) -> None:
 
 
 def run_local(camp: Campaign, root, *, jobs: int = 2, runs: list[Run] | None = None,
-              runs_per_network: int | None = None) -> list[RunState]:
+              runs_per_network: int | None = None) -> list[RunState | None]:
     """Every pending run, ``jobs`` at a time, one process each (one simulator thread each, or
-    ``cpu_count`` threads when ``jobs`` is 1). A SIGTERM or Ctrl-C is passed to the workers,
-    whose runs stop after their current generation with their checkpoints."""
+    ``cpu_count`` threads when ``jobs`` is 1); a run another process is writing is skipped (None
+    in its place). A SIGTERM or Ctrl-C is passed to the workers, whose runs stop after their
+    current generation with their checkpoints."""
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
@@ -212,7 +222,7 @@ def run_local(camp: Campaign, root, *, jobs: int = 2, runs: list[Run] | None = N
 
         old = {s: signal.signal(s, stop) for s in (signal.SIGTERM, signal.SIGINT)}
         try:
-            return list(pool.map(run_one, runs, [root] * len(runs)))
+            return list(pool.map(run_or_skip, runs, [root] * len(runs)))
         finally:
             for s, h in old.items():
                 signal.signal(s, h)

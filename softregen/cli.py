@@ -960,10 +960,16 @@ def _cmd_campaign(args):
             states = campaign.run_local(camp, root, jobs=args.jobs, runs=todo)
     except evolve.RunFolderError as e:
         raise UserError(str(e)) from None
-    left = [r.name for r, s in zip(todo, states) if not s.complete]
+    busy = [r.name for r, s in zip(todo, states) if s is None]
+    if busy:
+        print(f"softregen campaign: {len(busy)} run(s) skipped, being written by another process: "
+              f"{', '.join(busy)}", file=sys.stderr)
+    left = [r.name for r, s in zip(todo, states) if s is not None and not s.complete]
     if left:  # stopped by a SIGTERM: make must not take these runs as done
         print(f"softregen campaign: {len(left)} run(s) interrupted ({', '.join(left)}): rerun the same command "
               "to resume", file=sys.stderr)
+        return 1
+    if busy:
         return 1
     print(f"campaign {args.name}: {len(todo)} run(s) done; "
           + campaign.summary(campaign.status(camp, root, n)).split(": ", 1)[1])

@@ -84,6 +84,9 @@ def test_a_run_being_written_by_another_process_is_refused(tmp_path):
         with pytest.raises(evolve.RunBusy):
             evolve.run(run.config(), run.seed, run.path(tmp_path), progress=False)
         assert not (run.path(tmp_path) / "config.json").exists()  # nothing written
+        skipped, other = campaign.run_local(camp, tmp_path, jobs=2)  # the held run skipped, the other made
+        assert skipped is None and other.complete
+        assert campaign.run_or_skip(run, tmp_path) is None  # a campaign started twice shares the runs out
     finally:
         release.set()
         holder.join(30)
