@@ -20,6 +20,63 @@ class UserError(Exception):
     """An error caused by the command's input, reported without a traceback."""
 
 
+class _Parser(argparse.ArgumentParser):
+    """Argument errors on one line, as every other error of the CLI (the usage is in --help)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+# --- option values, checked before any work starts (argparse types) --------------------------
+
+def _whole(lo: int | None = None, hi: int | None = None):
+    """A whole number in [lo, hi] (either end open when None)."""
+    def check(text):
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+        if (lo is not None and v < lo) or (hi is not None and v > hi):
+            raise argparse.ArgumentTypeError(f"must be {_range(lo, hi)}, got {v}")
+        return v
+    return check
+
+
+def _real(lo: float | None = None, hi: float | None = None, *, above: bool = False, unit: str = ""):
+    """A finite number in [lo, hi] ((lo, hi] when ``above``)."""
+    def check(text):
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        low = lo is not None and (v <= lo if above else v < lo)
+        if v != v or v in (float("inf"), float("-inf")) or low or (hi is not None and v > hi):
+            raise argparse.ArgumentTypeError(f"must be {_range(lo, hi, above)}{unit}, got {text}")
+        return v
+    return check
+
+
+def _range(lo, hi, above: bool = False) -> str:
+    if lo is not None and hi is not None:
+        return f"in {'(' if above else '['}{lo}, {hi}]"
+    if lo is not None:
+        return f"{'>' if above else '>='} {lo}"
+    return f"<= {hi}" if hi is not None else "a finite number"
+
+
+def _check_run_folder(out) -> None:
+    """Refuse an --out run folder that is a file (before any work)."""
+    if Path(out).exists() and not Path(out).is_dir():
+        raise UserError(f"--out {out} is a file; name a run folder (new, or one to resume)")
+
+
+COUNT = _whole(1)  # generations, population, trials, threads, ...: at least one
+STEPS = _whole(0)  # steps, patience, restarts: zero or more
+SECONDS = _real(0, above=True, unit=" s")  # a simulated time
+FRACTION = _real(0, 1)
+SEED = _whole(0)
+
+
 # --- info ---------------------------------------------------------------------------------
 
 def _add_info(sub):
@@ -67,30 +124,30 @@ def _add_evolve(sub):
                                    "Resumable: run the same command again to continue a killed run.")
     p.add_argument("--dim", type=int, choices=(2, 3), required=True, help="2D sheets or 3D bodies")
     p.add_argument("--network", choices=("ff", "lstm"), default="ff", help="update network (default ff)")
-    p.add_argument("--seed", type=int, required=True, help="seed of the run (>= 0)")
-    p.add_argument("--generations", type=int, default=None, help="default: the paper's (2D 500, 3D 300)")
-    p.add_argument("--population", type=int, default=None,
+    p.add_argument("--seed", type=SEED, required=True, help="seed of the run (>= 0)")
+    p.add_argument("--generations", type=COUNT, default=None, help="default: the paper's (2D 500, 3D 300)")
+    p.add_argument("--population", type=COUNT, default=None,
                    help="default: the paper's (2D 300, 3D 100); truncation (20%%) and elitism follow")
     p.add_argument("--out", required=True, metavar="DIR", help="run folder (created; reused to resume)")
     p.add_argument("--backend", choices=("local", "ray"), default="local",
                    help="where fitness is evaluated (default local)")
     p.add_argument("--address", default=None, help="ray: address of an existing cluster (default: start a local one)")
-    p.add_argument("--workers", type=int, default=None, help="ray: chunks per generation (default: cluster CPUs)")
+    p.add_argument("--workers", type=COUNT, default=None, help="ray: chunks per generation (default: cluster CPUs)")
     p.add_argument("--fitness", choices=("simulator", "stand-in"), default="simulator",
                    help="simulator (the paper's) or a cheap stand-in for smoke tests")
-    p.add_argument("--sim-time", type=float, default=None, help="override the simulated time, s (toy runs)")
-    p.add_argument("--settle-time", type=float, default=None, help="override the settle time, s (toy runs)")
-    p.add_argument("--empty-fitness", type=float, default=0.0,
+    p.add_argument("--sim-time", type=SECONDS, default=None, help="override the simulated time, s (toy runs)")
+    p.add_argument("--settle-time", type=_real(0, unit=" s"), default=None, help="override the settle time, s (toy runs)")
+    p.add_argument("--empty-fitness", type=_real(), default=0.0,
                    help="fitness of a body with no voxels (paper: 0; the authors' 3D code: -20)")
     p.add_argument("--full-settle", action="store_true",
                    help="simulate the whole settle time even once a body rests (as Voxelyze did)")
-    p.add_argument("--fitness-ensemble", type=int, default=1, metavar="K",
+    p.add_argument("--fitness-ensemble", type=COUNT, default=1, metavar="K",
                    help="simulate each body K times, at time-step fractions 0.9, 0.895, 0.89, ..., and "
                         "score it by --fitness-reduce of the runs, so that chaotic hoppers cannot win on "
                         "one lucky run (default 1: the paper's single run)")
     p.add_argument("--fitness-reduce", choices=("median", "min", "mean"), default="median",
                    help="how an ensemble's runs make the fitness (default median)")
-    p.add_argument("--fitness-rescore", type=float, default=0.0, metavar="FRAC",
+    p.add_argument("--fitness-rescore", type=FRACTION, default=0.0, metavar="FRAC",
                    help="simulate every body once, and only the top FRAC of each generation (e.g. 0.2) by "
                         "the whole --fitness-ensemble (default 3 runs with this option); bodies that then "
                         "rise into the top are rescored too (softregen.evolve.RESCORE_RULE)")
@@ -121,8 +178,15 @@ def _cmd_evolve(args):
             sim_precision=args.sim_precision, world=args.world)
     except ValueError as e:
         raise UserError(str(e)) from None
+    _check_run_folder(args.out)
+    fitness = config.make_fitness()
+    if config.fitness == "simulator":
+        sim = fitness.sim_config(0)
+        if sim.settle_time >= sim.sim_time:
+            raise UserError(f"the settle time ({sim.settle_time} s) must be shorter than the simulated time "
+                            f"({sim.sim_time} s): nothing would be actuated")
     try:
-        backend = backends.make_backend(args.backend, config.make_fitness(), address=args.address,
+        backend = backends.make_backend(args.backend, fitness, address=args.address,
                                         workers=args.workers)
     except backends.RayUnavailable as e:
         raise UserError(str(e)) from None
@@ -160,7 +224,7 @@ def _add_grow(sub):
     p.add_argument("--strip", default=None, metavar="PNG", help="also draw the development strip")
     p.add_argument("--trajectory", default=None, metavar="NPZ",
                    help="also simulate the robot at the paper's settings and save its voxel trajectory")
-    p.add_argument("--record-every", type=int, default=250, help="with --trajectory: steps between frames")
+    p.add_argument("--record-every", type=COUNT, default=250, help="with --trajectory: steps between frames")
     p.set_defaults(func=_cmd_grow)
 
 
@@ -170,6 +234,7 @@ def _load_grow_genome(args):
     import numpy as np
 
     from . import evolve, growth
+    from .files import load_npy
 
     src = Path(args.genome)
     if not src.exists():
@@ -199,10 +264,9 @@ def _load_grow_genome(args):
         if args.dim is None or args.network is None:
             raise UserError("a raw .npy genome needs --dim and --network")
         gcfg = growth.GrowthConfig.paper(args.dim, args.network)
-        try:
-            genome = np.load(src, allow_pickle=False)
-        except ValueError as e:
-            raise UserError(f"{src}: not a readable .npy array ({e})") from None
+        genome = load_npy(src, what="a .npy genome (a weight vector)")
+        if not np.issubdtype(genome.dtype, np.floating):
+            raise UserError(f"{src}: a genome holds float weights, the file holds {genome.dtype}")
         if genome.shape != (gcfg.num_params,):
             raise UserError(f"{src}: a {args.dim}D {args.network} genome has {gcfg.num_params} weights, "
                             f"the file holds shape {genome.shape}")
@@ -256,22 +320,22 @@ def _add_train_regen(sub):
     p = sub.add_parser("train-regen", help="train a regeneration NCA on a target body (Algorithm 1)")
     p.add_argument("target", metavar="TARGET", help=".vxa/.npy morphology (up to 9x9x9) or FILE.json#ROBOT_ID")
     p.add_argument("--out", required=True, metavar="DIR", help="run folder (resumes if it holds a checkpoint)")
-    p.add_argument("--steps", type=int, default=20000,
+    p.add_argument("--steps", type=STEPS, default=20000,
                    help="step budget, restarts included (default 20000, the paper's)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--loss-threshold", type=float, default=0.0,
+    p.add_argument("--seed", type=SEED, default=0)
+    p.add_argument("--loss-threshold", type=_real(0), default=0.0,
                    help="stop once the mean loss of the last --window steps is below this (default: never)")
-    p.add_argument("--stop-similarity", type=float, default=0.999, metavar="S",
+    p.add_argument("--stop-similarity", type=FRACTION, default=0.999, metavar="S",
                    help="stop once the mean similarity of the training batches (argmax type == target) over "
                         "the last --window steps reaches S (default 0.999; 0: run the whole --steps, as the paper)")
-    p.add_argument("--window", type=int, default=200,
+    p.add_argument("--window", type=COUNT, default=200,
                    help="steps averaged for --loss-threshold / --stop-similarity (default 200)")
-    p.add_argument("--lr", type=float, default=None,
+    p.add_argument("--lr", type=_real(0, above=True), default=None,
                    help="Adam learning rate (default 2e-3; the authors' release used 2e-4)")
-    p.add_argument("--alive-weight", type=float, default=None,
+    p.add_argument("--alive-weight", type=_real(0), default=None,
                    help="weight of the alive-channel MSE loss term (default 1; 0 is the paper's loss, "
                         "whose pool collapses to dead states)")
-    p.add_argument("--overflow-weight", type=float, default=None,
+    p.add_argument("--overflow-weight", type=_real(0), default=None,
                    help="weight of the penalty on state values beyond +-5 (keeps long runs from blowing up)")
     p.add_argument("--grad-norm", action=argparse.BooleanOptionalAction, default=None,
                    help="normalise each parameter's gradient to unit norm before Adam (default on)")
@@ -281,16 +345,16 @@ def _add_train_regen(sub):
     p.add_argument("--seed-placement", choices=("nearest", "centre"), default=None,
                    help="seed cell: the grid centre if the target fills it, else the nearest filled cell "
                         "(nearest, default), or always the centre (the paper)")
-    p.add_argument("--max-restarts", type=int, default=None,
+    p.add_argument("--max-restarts", type=STEPS, default=None,
                    help="fresh initialisations after a dead pool before the run fails (default 3)")
-    p.add_argument("--dead-patience", type=int, default=None,
+    p.add_argument("--dead-patience", type=STEPS, default=None,
                    help="steps with every pool state dead before a restart (default 20; 0: never restart)")
     p.add_argument("--iou", choices=("argmax", "soft"), default="argmax", help="IoU loss term")
     p.add_argument("--arch", choices=("released", "paper-text"), default="released",
                    help="released: depthwise perception, 32-32; paper-text: full perception, 64-64")
     p.add_argument("--largest-component", action="store_true", help="train on the target's largest piece")
-    p.add_argument("--threads", type=int, default=1, help="torch threads")
-    p.add_argument("--checkpoint-every", type=int, default=250, help="training steps between checkpoints")
+    p.add_argument("--threads", type=COUNT, default=1, help="torch threads")
+    p.add_argument("--checkpoint-every", type=COUNT, default=250, help="training steps between checkpoints")
     p.add_argument("--tiny", action="store_true", help="toy settings (tests, SCALE=tiny notebooks)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--progress", action="store_true", help=argparse.SUPPRESS)  # the bar is on by default now
@@ -301,6 +365,7 @@ def _cmd_train_regen(args):
     from . import morphology, train
     from .nca import NCAConfig
 
+    _check_run_folder(args.out)
     m = morphology.load(args.target)
     if args.largest_component:
         m = morphology.largest_component(m)
@@ -338,14 +403,14 @@ def _add_regrow(sub):
     p.add_argument("--damage", required=True,
                    choices=("left", "right", "top", "bottom", "front", "back", "sphere", "all"),
                    help="one damage, or all: the six cuts over --trials runs (with --out: full evaluation)")
-    p.add_argument("--trials", type=int, default=8, help="stochastic runs for --damage all (default 8)")
-    p.add_argument("--stability-steps", type=int, default=1000,
+    p.add_argument("--trials", type=COUNT, default=8, help="stochastic runs for --damage all (default 8)")
+    p.add_argument("--stability-steps", type=STEPS, default=1000,
                    help="for --damage all: steps from the seed for the stability check (default 1000)")
     p.add_argument("--out", metavar="FILE", help="for --damage all: write the evaluation (curves, bodies) as JSON")
-    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
-    p.add_argument("--steps", type=int, default=200, help="regrowth steps after the damage (default 200)")
-    p.add_argument("--grow-steps", type=int, default=60, help="growth steps from the seed (default 60)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=COUNT, default=1, help="torch threads (default 1)")
+    p.add_argument("--steps", type=STEPS, default=200, help="regrowth steps after the damage (default 200)")
+    p.add_argument("--grow-steps", type=STEPS, default=60, help="growth steps from the seed (default 60)")
+    p.add_argument("--seed", type=SEED, default=0)
     p.add_argument("--locomotion", action="store_true",
                    help="also simulate original, damaged and regrown bodies (softregen.sim)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -469,9 +534,9 @@ def _add_regen_evolve(sub):
     p.add_argument("--out", required=True, metavar="DIR", help="run folder (resumes if it holds a checkpoint)")
     p.add_argument("--network", choices=("ff", "lstm"), default="ff")
     p.add_argument("--damage", default="left", help="side removed before regrowth (default left, as the paper)")
-    p.add_argument("--population", type=int, default=1000, help="default 1000 (paper)")
-    p.add_argument("--generations", type=int, default=1000, help="default 1000 (paper)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--population", type=COUNT, default=1000, help="default 1000 (paper)")
+    p.add_argument("--generations", type=COUNT, default=1000, help="default 1000 (paper)")
+    p.add_argument("--seed", type=SEED, default=0)
     p.add_argument("--largest-component", action="store_true", help="use the target's largest piece")
     p.add_argument("--grown-by", metavar="GENOME", default=None,
                    help="the growth genome that grew TARGET (softregen grow's format, e.g. pick-targets' "
@@ -516,6 +581,9 @@ def _cmd_regen_evolve(args):
         m = morphology.largest_component(m)
     if m.shape not in ((7, 7, 7), (1, 7, 7)):
         raise UserError(f"{args.target}: the regeneration NCA regrows 7x7x7 bodies or 1x7x7 sheets, got shape {m.shape}")
+    if not m.any():
+        raise UserError(f"{args.target}: the target has no voxels, nothing to regrow")
+    _check_run_folder(args.out)
     dim = 2 if m.shape[0] == 1 else 3
     if args.world == "side" and dim != 2:
         raise UserError("--world side walks 2D sheets only; this target is 7x7x7")
@@ -565,7 +633,7 @@ def _add_simulate(sub):
                    help="floor: the paper's world (default); side: (1, Y, X) sheets stood up, y as height")
     p.add_argument("--preset", choices=["auto", "paper-3d", "paper-2d", "side-2d"], default="auto",
                    help="auto: paper-2d for (1, Y, X) sheets and paper-3d otherwise on the floor, side-2d in the side view")
-    p.add_argument("--sim-time", type=float, default=None, help="override the simulated time (s)")
+    p.add_argument("--sim-time", type=SECONDS, default=None, help="override the simulated time (s)")
     p.add_argument("--settle-early", action="store_true", help="end settling once a body is at rest (floor world)")
     p.add_argument("--gif", type=Path, default=None, metavar="PATH",
                    help="an animated GIF of each run: DIR/<robot>.gif, or PATH.gif for a single robot; the "
@@ -613,6 +681,8 @@ def _cmd_simulate(args):
     if args.gif and args.gif.suffix.lower() == ".gif" and len(args.robots) != 1:
         raise UserError(f"--gif {args.gif} names one file, for {len(args.robots)} robots: give a folder instead")
     bodies = [morphology.load(path) for path in args.robots]
+    if args.gif:  # the GIFs' folder is made before the simulation, not found missing after it
+        (args.gif.parent if args.gif.suffix.lower() == ".gif" else args.gif).mkdir(parents=True, exist_ok=True)
     groups = {}  # one batch per preset
     for i, m in enumerate(bodies):
         if side and m.shape[0] != 1:
@@ -675,18 +745,18 @@ def _add_view(sub):
     p.add_argument("--simulate", action="store_true", help="simulate the body (softregen.sim) and animate its gait")
     p.add_argument("--preset", choices=["auto", "paper-3d", "paper-2d"], default="auto",
                    help="with --simulate: paper settings; auto: paper-2d for (1, Y, X) sheets, paper-3d otherwise")
-    p.add_argument("--sim-time", type=float, default=None, help="with --simulate: override the simulated time (s)")
-    p.add_argument("--record-every", type=int, default=50,
+    p.add_argument("--sim-time", type=SECONDS, default=None, help="with --simulate: override the simulated time (s)")
+    p.add_argument("--record-every", type=COUNT, default=50,
                    help="with --simulate: simulator steps between recorded frames (default 50)")
-    p.add_argument("--max-frames", type=int, default=150,
+    p.add_argument("--max-frames", type=_whole(2), default=150,
                    help="animation frames at most; recorded frames are thinned evenly in time (default 150)")
     p.add_argument("--damage", default=None, choices=("left", "right", "top", "bottom", "front", "back", "sphere"),
                    help="with a MODEL.pt: cut the grown body and show its regrowth (default: growth only)")
-    p.add_argument("--grow-steps", type=int, default=60, help="with a MODEL.pt: growth steps from the seed (default 60)")
-    p.add_argument("--steps", type=int, default=200, help="with --damage: regrowth steps after it (default 200)")
-    p.add_argument("--every", type=int, default=None,
+    p.add_argument("--grow-steps", type=STEPS, default=60, help="with a MODEL.pt: growth steps from the seed (default 60)")
+    p.add_argument("--steps", type=STEPS, default=200, help="with --damage: regrowth steps after it (default 200)")
+    p.add_argument("--every", type=COUNT, default=None,
                    help="with a MODEL.pt: NCA steps between frames (default: about 60 frames in all)")
-    p.add_argument("--seed", type=int, default=0, help="with a MODEL.pt: seed of the growth (as softregen regrow)")
+    p.add_argument("--seed", type=SEED, default=0, help="with a MODEL.pt: seed of the growth (as softregen regrow)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_view)
 
@@ -816,11 +886,11 @@ def _add_pick_targets(sub):
                                    "(softregen.targets); writes DIR/<class>.vxa and DIR/<class>.json.")
     p.add_argument("runs", nargs="+", metavar="RUN", help="3D evolution run folders (softregen evolve)")
     p.add_argument("--out", required=True, metavar="DIR", help="folder for <class>.vxa and <class>.json")
-    p.add_argument("--per-run", type=int, default=10, help="distinct best bodies taken from each run (default 10)")
-    p.add_argument("--final", type=int, default=0, metavar="K",
+    p.add_argument("--per-run", type=COUNT, default=10, help="distinct best bodies taken from each run (default 10)")
+    p.add_argument("--final", type=STEPS, default=0, metavar="K",
                    help="also the K fittest distinct bodies of each run's last generation (default 0; a run still "
                         "under way offers its last finished generation's elites, from its checkpoint)")
-    p.add_argument("--min-distance", type=float, default=None,
+    p.add_argument("--min-distance", type=_real(0), default=None,
                    help="robust distance a target needs, voxel lengths (default softregen.targets.MIN_DISTANCE)")
     p.add_argument("--candidates", metavar="CSV", default=None, help="also write every candidate's distances here")
     p.add_argument("--keep", action="store_true",
@@ -837,19 +907,36 @@ def _cmd_pick_targets(args):
         raise UserError(f"--per-run must be >= 1, got {args.per_run}")
     if args.final < 0:
         raise UserError(f"--final must be >= 0, got {args.final}")
-    for r in args.runs:
+    from .evolve import load_checkpoint_arrays, load_run
+    from .files import load_json
+
+    unfinished = {}  # run: generations finished, where the last generation comes from a checkpoint
+    for r in args.runs:  # every file the pick reads is checked before the first simulation
         if not (Path(r) / "config.json").exists():
             raise UserError(f"{r} is not an evolution run folder (no config.json)")
+        run = load_run(r)
+        if run.config.dim != 3:
+            raise UserError(f"{r}: a {run.config.dim}D run; the regeneration targets are 3D bodies "
+                            f"(softregen evolve --dim 3)")
+        if args.final and not (Path(r) / "final_population.npz").exists() and (Path(r) / "checkpoint.npz").exists():
+            load_checkpoint_arrays(r)
+            unfinished[Path(r).name] = len(run.best.get("fitness", ()))
     min_d = targets.MIN_DISTANCE if args.min_distance is None else args.min_distance
-    unfinished = {}  # run: generations finished, where the last generation comes from a checkpoint
-    if args.final:
-        from .evolve import load_run
-
-        for r in args.runs:
-            if not (Path(r) / "final_population.npz").exists() and (Path(r) / "checkpoint.npz").exists():
-                unfinished[Path(r).name] = len(load_run(r).best.get("fitness", ()))
-                print(f"{r}: unfinished ({unfinished[Path(r).name]} generations): its last generation's "
-                      f"elites stand in for the final population")
+    kept = {}
+    if args.keep:
+        for cls in targets.CLASSES:
+            record = Path(args.out) / f"{cls}.json"
+            if record.exists():
+                feet = load_json(record, what="a target record with its number of feet", keys=("feet",))["feet"]
+                try:
+                    kept[cls] = int(feet)
+                except (ValueError, TypeError) as e:
+                    raise UserError(f"{record}: not a target record with its number of feet ({e})") from None
+    for name, done in unfinished.items():
+        print(f"{name}: unfinished ({done} generations): its last generation's elites stand in for the final "
+              f"population")
+    for cls, feet in kept.items():
+        print(f"{args.out}/{cls}.vxa: kept ({feet} feet)")
     try:
         cands = targets.candidates_from_runs(args.runs, args.per_run, final=args.final)
     except ValueError as e:
@@ -857,16 +944,6 @@ def _cmd_pick_targets(args):
     if args.candidates:  # written before the pick, so that a failed pick can be looked into
         Path(args.candidates).parent.mkdir(parents=True, exist_ok=True)
         targets.candidates_table(cands, min_d).to_csv(args.candidates, index=False)
-    kept = {}
-    if args.keep:
-        for cls in targets.CLASSES:
-            record = Path(args.out) / f"{cls}.json"
-            if record.exists():
-                try:
-                    kept[cls] = int(json.loads(record.read_text())["feet"])
-                except (ValueError, KeyError, TypeError) as e:
-                    raise UserError(f"{record}: not a target record with its number of feet ({e})") from None
-                print(f"{args.out}/{cls}.vxa: kept ({kept[cls]} feet)")
     picks = targets.pick(cands, min_d, partial=True, kept=kept)
     # The classes found are written (their runs can start); an older record of a class not
     # found (nor kept) is removed, so that no target outlives the rule that no longer picks it.
@@ -883,11 +960,13 @@ def _cmd_pick_targets(args):
         print(f"{args.out}/{cls}.vxa: {c.run} generation {c.generation}, {c.feet} feet, "
               f"{morphology.num_voxels(c.morphology)} voxels, robust distance {c.robust_distance:.2f} "
               f"({min(c.distances):.2f}-{max(c.distances):.2f})")
-    if len(found) < len(targets.CLASSES):
+    if len(found) < len(targets.CLASSES):  # a partial pick (status 1), not a refusal: the classes found are written
         lost = [cls for cls in targets.CLASSES if cls not in found]
-        raise UserError(f"no {' or '.join(lost)}: {targets.missing(cands, min_d)}"
-                        + (f" (every candidate's distances: {args.candidates})" if args.candidates else "")
-                        + "; add candidates from another run")
+        print(f"softregen pick-targets: error: no {' or '.join(lost)}: {targets.missing(cands, min_d)}"
+              + (f" (every candidate's distances: {args.candidates})" if args.candidates else "")
+              + "; add candidates from another run"
+              + (f" (written: {', '.join(cls for cls, _ in picks)})" if picks else ""), file=sys.stderr)
+        return 1
     return 0
 
 
@@ -897,8 +976,14 @@ SUBCOMMANDS = [_add_info, _add_convert, _add_simulate, _add_evolve, _add_grow, _
                _add_regen_evolve, _add_pick_targets, _add_view]
 
 
+# The outputs of each subcommand (argument names): a failed command removes those it created.
+OUTPUTS = {"convert": ("dest",), "evolve": ("out",), "grow": ("out", "strip", "trajectory"),
+           "train-regen": ("out",), "regrow": ("out",), "regen-evolve": ("out",), "simulate": ("gif",),
+           "view": ("out",), "pick-targets": ("out", "candidates")}
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="softregen",
         description="Grow, evolve, simulate and regenerate soft voxel robots "
                     "(Horibe et al., severe damage recovery in evolving soft robots).",
@@ -910,17 +995,60 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _new_outputs(args) -> list[Path]:
+    """The output paths of this command that do not exist yet (and their first missing parent)."""
+    new = []
+    for name in OUTPUTS.get(args.command, ()):
+        value = getattr(args, name, None)
+        if not value:
+            continue
+        path = Path(value)
+        while not path.parent.exists() and path.parent != path:
+            path = path.parent  # remove the folders made for the output too
+        if not path.exists():
+            new.append(path)
+    return new
+
+
+def _remove_new(paths) -> None:
+    """Undo a failed command's outputs; a new run folder that reached a checkpoint is kept (a
+    rerun resumes from it)."""
+    import shutil
+
+    for path in paths:
+        if path.is_dir():
+            if not any(path.rglob("checkpoint.*")):
+                shutil.rmtree(path, ignore_errors=True)
+        elif path.exists():
+            path.unlink(missing_ok=True)
+
+
+def _os_error(e: OSError) -> str:
+    """An error of the operating system (no such folder, permission denied, disk full...)."""
+    where = " -> ".join(str(f) for f in (e.filename, e.filename2) if f)
+    return f"{where}: {e.strerror or e}"
+
+
 def main(argv=None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # a refused option returns its status as every other error does
+        if e.code in (0, None):  # --help, --version
+            raise
+        return int(e.code) if isinstance(e.code, int) else 2
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    from .files import BadFile, one_line
     from .morphology import MorphologyError
     from .sim import ArchUnavailable, SettingError
 
+    new = _new_outputs(args)
     try:
         return int(args.func(args) or 0)
-    except (UserError, MorphologyError, FileNotFoundError, ArchUnavailable, SettingError) as e:
-        print(f"softregen {args.command}: error: {e}", file=sys.stderr)
+    except (UserError, BadFile, MorphologyError, FileNotFoundError, ArchUnavailable, SettingError, OSError) as e:
+        _remove_new(new)
+        msg = _os_error(e) if isinstance(e, OSError) and e.filename else str(e)
+        print(f"softregen {args.command}: error: {one_line(msg, 600)}", file=sys.stderr)
         return 2

@@ -49,7 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import ga, growth, provenance
+from . import files, ga, growth, provenance
 from .backends import WORLDS, Evaluation, LocalBackend, make_fitness
 
 TRUNCATION_FRACTION = 0.2  # top 20 % become parents (paper, 3D; our choice for 2D)
@@ -236,9 +236,21 @@ def _npz_bytes(**arrays) -> bytes:
     return buf.getvalue()
 
 
-def _load_npz(path: Path) -> dict:
-    with np.load(path, allow_pickle=False) as z:
-        return {k: z[k] for k in z.files}
+# What to do about a bad file of a run folder (the messages of softregen.files).
+RESTART = "delete it to restart the run from generation 0, or restore it from git"
+RESTORE = "restore it from git, or start the run again in a new --out folder"
+BEST_KEYS = ("generation", "fitness", "distance", "morphology", "genome_id", "genomes")
+CHECKPOINT_KEYS = ("generation", "seed", "population", "fitness", "parents", "elite", "rows", "best_fitness",
+                   "best_distance", "best_morphology", "best_genome_id", "genomes", "elapsed_s")
+
+
+def _load_npz(path: Path, what: str = "a .npz archive", keys=(), fix: str = "") -> dict:
+    return files.load_npz(path, what=what, keys=keys, fix=fix)
+
+
+def load_checkpoint_arrays(out) -> dict:
+    """The arrays of a run folder's checkpoint.npz (a bad file raises files.BadFile saying what to do)."""
+    return _load_npz(Path(out) / "checkpoint.npz", "an evolution checkpoint", CHECKPOINT_KEYS, RESTART)
 
 
 @dataclass
@@ -289,11 +301,15 @@ def _save_checkpoint(out: Path, p: _Progress, shape, num_params: int):
 
 
 def _load_checkpoint(out: Path) -> _Progress:
-    z = _load_npz(out / "checkpoint.npz")
+    z = load_checkpoint_arrays(out)
+    try:
+        rows = json.loads(z["rows"].tobytes().decode())
+    except (ValueError, UnicodeDecodeError) as e:
+        raise files.BadFile(out / "checkpoint.npz", f"its generation table does not read ({e})", RESTART) from None
     state = ga.GAState(generation=int(z["generation"]), population=z["population"],
                        fitness=z["fitness"], parents=z["parents"], elite=z["elite"],
                        seed=int(z["seed"]))
-    return _Progress(state=state, rows=json.loads(z["rows"].tobytes().decode()),
+    return _Progress(state=state, rows=rows,
                      best_fitness=list(z["best_fitness"]), best_distance=list(z["best_distance"]),
                      best_morphology=list(z["best_morphology"]),
                      best_genome_id=[int(i) for i in z["best_genome_id"]],
@@ -340,8 +356,8 @@ def load_genome(path) -> tuple[np.ndarray, growth.GrowthConfig, dict]:
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such genome file")
+    z = _load_npz(path, "a genome file written by softregen evolve", ("genome", "growth"))
     try:
-        z = _load_npz(path)
         gcfg = growth.GrowthConfig(**json.loads(z["growth"].tobytes().decode()))
         info = json.loads(z["info"].tobytes().decode()) if "info" in z else {}
         genome = z["genome"]
@@ -465,8 +481,13 @@ def _with_rescore(row: dict, cols: dict) -> dict:
 
 
 def _read_config(out: Path) -> tuple[EvolutionConfig, int]:
-    d = json.loads((out / "config.json").read_text())
-    return EvolutionConfig.from_dict(d["config"]), int(d["seed"])
+    path = out / "config.json"
+    d = files.load_json(path, what="an evolution run's config.json", keys=("config", "seed"), fix=RESTORE)
+    try:
+        return EvolutionConfig.from_dict(d["config"]), int(d["seed"])
+    except (TypeError, ValueError, AttributeError) as e:
+        raise files.BadFile(path, f"not an evolution run's config ({files.one_line(e, 120)})", RESTORE) from None
+
 
 
 def run(config: EvolutionConfig, seed: int, out, *, backend=None, progress: bool = True,
@@ -496,20 +517,19 @@ def run(config: EvolutionConfig, seed: int, out, *, backend=None, progress: bool
             "num_params": gcfg.num_params, "fitness": config.describe_fitness()})
 
     prov_path = out / "provenance.json"
-    prov = json.loads(prov_path.read_text()) if prov_path.exists() else provenance.record(config, seed)
+    prov = provenance.read_run_record(prov_path) if prov_path.exists() else provenance.record(config, seed)
     if prov.get("status") == "complete" and not (out / "checkpoint.npz").exists():
         return out  # nothing left to do
     session = {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "code_version": provenance.code_version(),
                "machine": provenance.machine(), "backend": backend_info or {"name": getattr(backend, "name", "local")}}
     prov.setdefault("sessions", []).append(session)
     prov["status"] = "running"
-    provenance.atomic_write_json(prov_path, prov)
-
-    if (out / "checkpoint.npz").exists():
+    if (out / "checkpoint.npz").exists():  # read before anything is written: a bad one changes nothing
         p = _load_checkpoint(out)
     else:
         p = _Progress(state=ga.init(params, gcfg.num_params, seed), rows=[], best_fitness=[],
                       best_distance=[], best_morphology=[], best_genome_id=[], genomes=[], elapsed_s=0.0)
+    provenance.atomic_write_json(prov_path, prov)
     start = p.state.generation
     own_backend = backend is None
     backend = backend or LocalBackend(config.make_fitness())
@@ -636,8 +656,15 @@ def load_run(path) -> RunResult:
     import pandas as pd
 
     config, seed = _read_config(path)
-    table = pd.read_csv(path / "generations.csv") if (path / "generations.csv").exists() else pd.DataFrame()
-    best = _load_npz(path / "best.npz") if (path / "best.npz").exists() else {}
+    fix = "restore it from git, or delete it and resume the run to write it again" \
+        if (path / "checkpoint.npz").exists() else "restore it from git"
+    table = files.load_csv(path / "generations.csv", what="a table of generations", columns=("generation",),
+                           fix=fix) if (path / "generations.csv").exists() else pd.DataFrame()
+    best = _load_npz(path / "best.npz", "the best individuals of a run", BEST_KEYS, fix) \
+        if (path / "best.npz").exists() else {}
+    if best and len(table) != len(best["fitness"]):  # both are written from the same checkpoint
+        raise files.BadFile(path / "generations.csv", f"truncated or damaged: {len(table)} generations where "
+                                                      f"best.npz has {len(best['fitness'])}", fix)
     return RunResult(path=path, config=config, seed=seed, generations=table, best=best)
 
 

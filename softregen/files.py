@@ -96,7 +96,7 @@ def _damaged(path, what: str, magic: bytes, err: Exception, fix: str, own: str =
     file of a sibling kind, as a .npz is to a torch file), else not that kind at all."""
     seen = sniff(path)
     with open(path, "rb") as f:
-        starts_right = f.read(len(magic)) == magic
+        starts_right = magic.startswith(f.read(len(magic)))  # a file cut inside its magic number too
     if starts_right and seen not in {"a torch file", "a .npz archive", "a zip archive"} - {own}:
         return BadFile(path, f"truncated or damaged ({what} that does not read: {one_line(err, 120)})", fix)
     return BadFile(path, f"not {what}: it holds {seen}", fix)
@@ -138,9 +138,10 @@ def load_json(path, *, what: str = "a JSON object", keys=(), fix: str = "") -> d
     except UnicodeDecodeError:
         raise BadFile(path, f"not {what}: it holds {sniff(path)}", fix) from None
     except json.JSONDecodeError as e:
-        starts = path.read_bytes().lstrip()[:1] in (b"{", b"[")
-        problem = "truncated or damaged" if starts else f"not {what}: it holds {sniff(path)}"
-        raise BadFile(path, f"{problem} (JSON error at line {e.lineno} column {e.colno}: {e.msg})", fix) from None
+        if path.read_bytes().lstrip()[:1] not in (b"{", b"["):
+            raise BadFile(path, f"not {what}: it holds {sniff(path)}", fix) from None
+        raise BadFile(path, f"truncated or damaged (JSON error at line {e.lineno} column {e.colno}: {e.msg})",
+                      fix) from None
     if not isinstance(data, dict):
         raise BadFile(path, f"not {what} (it holds a JSON {type(data).__name__})", fix)
     _need(path, data, keys, what, fix)

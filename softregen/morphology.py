@@ -217,9 +217,12 @@ def _decode_layer(text: str, compression: str, n: int, k: int, path) -> np.ndarr
             raise MorphologyError(f"{path}: layer {k} should be {n} digits, got {text[:40]!r}")
         return np.frombuffer(text.encode("ascii"), dtype=np.uint8) - ord("0")
     if compression in ("BASE64", "ZLIB", "BASE64_ZLIB"):
-        raw = base64.b64decode(text)
-        if "ZLIB" in compression:
-            raw = zlib.decompress(raw)
+        try:
+            raw = base64.b64decode(text)
+            if "ZLIB" in compression:
+                raw = zlib.decompress(raw)
+        except (ValueError, zlib.error) as e:
+            raise MorphologyError(f"{path}: layer {k} is not valid {compression} data ({e})") from None
         if len(raw) != n:
             raise MorphologyError(f"{path}: layer {k} decodes to {len(raw)} bytes, expected {n}")
         return np.frombuffer(raw, dtype=np.uint8).copy()
@@ -233,12 +236,19 @@ def read_vxa(path) -> np.ndarray:
     the paper's 0-4; a file using other palette ids raises a MorphologyError naming them.
     """
     path = Path(path)
-    if not path.exists():
-        raise MorphologyError(f"{path}: no such file")
+    if not path.is_file():
+        raise MorphologyError(f"{path}: no such file" if not path.exists() else f"{path}: a folder, not a .vxa file")
+    if path.stat().st_size == 0:
+        raise MorphologyError(f"{path}: empty (it should be a VXA/XML robot file)")
     try:
         root = ET.parse(path).getroot()
     except ET.ParseError as e:
-        raise MorphologyError(f"{path}: not a readable VXA/XML file ({e})") from None
+        from .files import sniff
+
+        seen = sniff(path)
+        if seen == "XML text":
+            raise MorphologyError(f"{path}: truncated or damaged VXA/XML file ({e})") from None
+        raise MorphologyError(f"{path}: not a VXA/XML robot file: it holds {seen}") from None
     structure = root.find(".//Structure")
     if structure is None:
         raise MorphologyError(f"{path}: no <Structure> element, so no robot to read")
@@ -258,16 +268,18 @@ def load_reference(path, robot_id: str) -> np.ndarray:
     """One robot of a Voxelyze reference file (``reference/voxelyze/*_calibration.json``)."""
     import json
 
-    path = Path(path)
-    if not path.exists():
-        raise MorphologyError(f"{path}: no such file")
+    from .files import BadFile, load_json
+
     try:
-        robots = json.loads(path.read_text())["robots"]
-    except (ValueError, KeyError, TypeError):
-        raise MorphologyError(f"{path}: not a reference file (a JSON object with a 'robots' list)") from None
-    for robot in robots:
-        if robot.get("id") == robot_id:
-            return from_layers(robot["layers"], robot["shape_zyx"])
+        robots = load_json(path, what="a reference file (a JSON object with a 'robots' list)", keys=("robots",))["robots"]
+    except BadFile as e:
+        raise MorphologyError(str(e)) from None
+    for robot in robots if isinstance(robots, list) else ():
+        if isinstance(robot, dict) and robot.get("id") == robot_id:
+            try:
+                return from_layers(robot["layers"], robot["shape_zyx"])
+            except (KeyError, TypeError, ValueError) as e:
+                raise MorphologyError(f"{path}: robot {robot_id!r} is not a layered robot ({e})") from None
     raise MorphologyError(f"{path}: no robot with id {robot_id!r}")
 
 
@@ -281,12 +293,12 @@ def load(path) -> np.ndarray:
     if suffix in (".vxa", ".vxc"):
         return read_vxa(path)
     if suffix == ".npy":
-        if not path.exists():
-            raise MorphologyError(f"{path}: no such file")
+        from .files import BadFile, load_npy
+
         try:
-            arr = np.load(path, allow_pickle=False)
-        except ValueError as e:
-            raise MorphologyError(f"{path}: not a readable .npy array ({e})") from None
+            arr = load_npy(path, what="a .npy morphology")
+        except BadFile as e:
+            raise MorphologyError(str(e)) from None
         return validate(arr, name=str(path))
     raise MorphologyError(
         f"{path}: unknown robot file type {suffix!r}; use .vxa, .vxc, .npy or FILE.json#ROBOT_ID")

@@ -474,11 +474,14 @@ def load_model(path) -> tuple[NCA, dict]:
     """Load a model saved by ``save_model`` (or a training checkpoint); returns (model, payload)."""
     from pathlib import Path
 
+    from .files import load_torch
+
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"no NCA model at {path}")
+    payload = load_torch(path, what="a softregen NCA model (model.pt of softregen train-regen)",
+                         keys=("config", "state_dict"))
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=False)
         model = NCA(NCAConfig.from_dict(payload["config"]))
         model.load_state_dict(payload["state_dict"])
     except (KeyError, RuntimeError, TypeError, EOFError, ValueError, pickle.UnpicklingError) as e:

@@ -76,15 +76,28 @@ def record(config=None, seed: int | None = None, **extra) -> dict:
     return rec
 
 
+def read_run_record(path) -> dict:
+    """A run folder's provenance.json (its sessions so far); a bad file raises files.BadFile."""
+    from .files import load_json
+
+    return load_json(path, what="a run's provenance record", keys=("sessions",),
+                     fix="restore it from git, or delete it (the run resumes without the record of its "
+                         "earlier sessions)")
+
+
 def atomic_write_bytes(path, data: bytes) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:  # a full disk or a kill mid-write: the old file stays, no temporary is left
+        tmp.unlink(missing_ok=True)
+        raise
     return path
 
 

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import damage, ga, growth, morphology, provenance
+from . import damage, files, ga, growth, morphology, provenance
 
 
 @dataclass(frozen=True)
@@ -184,22 +184,36 @@ def _close(a, b, atol: float = 1e-5) -> bool:
     return a.shape == b.shape and bool(np.allclose(a, b, rtol=0.0, atol=atol))
 
 
+RESTART = "delete it to restart the run from generation 0, or restore it from git"
+RESTORE = "restore it from git, or start the run again in a new --out folder"
+
+
+def _checkpoint_arrays(out: Path) -> dict:
+    """The arrays of ``out``'s checkpoint.npz (a bad file raises files.BadFile saying what to do)."""
+    z = files.load_npz(out / "checkpoint.npz", what="a regeneration checkpoint", fix=RESTART,
+                       keys=("generation", "seed", "rows", "best", "elapsed"))
+    try:
+        z["rows"] = json.loads(str(z["rows"]))
+    except ValueError as e:
+        raise files.BadFile(out / "checkpoint.npz", f"its generation table does not read ({e})", RESTART) from None
+    return z
+
+
 def _checkpointed_generation(out: Path) -> int:
     if not (out / "checkpoint.npz").exists():
         return 0
-    with np.load(out / "checkpoint.npz") as z:
-        return int(z["generation"])
+    return int(_checkpoint_arrays(out)["generation"])
 
 
 def _restore(out: Path, params: ga.GAParams, num_params: int) -> tuple[ga.GAState, list, list, np.ndarray, float]:
     """(state, fitness history, rows, best genome, seconds so far) of a checkpoint."""
-    with np.load(out / "checkpoint.npz") as z:
-        generation, seed, rows = int(z["generation"]), int(z["seed"]), json.loads(str(z["rows"]))
-        best, elapsed = z["best"], float(z["elapsed"])
-        if "fitness_history" not in z.files:
-            raise ValueError(f"{out}/checkpoint.npz holds a whole population (a checkpoint from before "
-                             "replayable checkpoints): finish the run with that code version, or start again")
-        history = list(z["fitness_history"])
+    z = _checkpoint_arrays(out)
+    generation, seed, rows = int(z["generation"]), int(z["seed"]), z["rows"]
+    best, elapsed = z["best"], float(z["elapsed"])
+    if "fitness_history" not in z:
+        raise ValueError(f"{out}/checkpoint.npz holds a whole population (a checkpoint from before "
+                         "replayable checkpoints): finish the run with that code version, or start again")
+    history = list(z["fitness_history"])
     if len(history) != generation:
         raise ValueError(f"{out}/checkpoint.npz: {len(history)} generations of fitness for generation {generation}")
     return ga.replay(params, num_params, seed, history), history, rows, best, elapsed
@@ -227,9 +241,10 @@ def run(config: RegenEvolutionConfig, task: RegenTask, seed: int, out, *, progre
               "start_layers": morphology.to_layers(task.start_types),
               "start_alpha": task.start_alpha.round(6).tolist()}
     prov_path = out / "provenance.json"
-    prov = json.loads(prov_path.read_text()) if prov_path.exists() else provenance.record(config, seed)
+    prov = provenance.read_run_record(prov_path) if prov_path.exists() else provenance.record(config, seed)
     if (out / "config.json").exists():
-        old = json.loads((out / "config.json").read_text())
+        old = files.load_json(out / "config.json", what="a regeneration run's config.json", keys=("config",),
+                              fix=RESTORE)
         if isinstance(old.get("config"), dict):  # fields added since the run began take their defaults
             old["config"] = {**asdict(RegenEvolutionConfig()), **old["config"]}
         # The generation count alone may change while the run is unfinished: generation g's
@@ -333,8 +348,7 @@ def checkpointed_seconds(path) -> float | None:
     path = Path(path)
     if not (path / "checkpoint.npz").exists():
         return None
-    with np.load(path / "checkpoint.npz") as z:
-        return float(z["elapsed"])
+    return float(_checkpoint_arrays(path)["elapsed"])
 
 
 def checkpointed_rows(path):
@@ -346,8 +360,7 @@ def checkpointed_rows(path):
     path = Path(path)
     if not (path / "checkpoint.npz").exists():
         return pd.DataFrame()
-    with np.load(path / "checkpoint.npz") as z:
-        return pd.DataFrame(json.loads(str(z["rows"])))
+    return pd.DataFrame(_checkpoint_arrays(path)["rows"])
 
 
 def load_result(path) -> dict:
@@ -357,8 +370,12 @@ def load_result(path) -> dict:
     path = Path(path)
     if not (path / "result.npz").exists():
         raise FileNotFoundError(f"{path} holds no finished evolutionary-regeneration run (no result.npz)")
-    with np.load(path / "result.npz") as z:
-        res = {k: z[k] for k in z.files}
-    res["generations"] = pd.read_csv(path / "generations.csv")
-    res["config"] = json.loads((path / "config.json").read_text())
+    fix = "restore it from git, or run the regeneration again in a new --out folder"
+    res = files.load_npz(path / "result.npz", what="a regeneration result", fix=fix,
+                         keys=("genome", "regrown", "target", "start_types", "start_alpha", "best_matches",
+                               "grid_cells"))
+    res["generations"] = files.load_csv(path / "generations.csv", what="a table of generations",
+                                        columns=("generation", "best"), fix=fix)
+    res["config"] = files.load_json(path / "config.json", what="a regeneration run's config.json",
+                                    keys=("config",), fix=fix)
     return res

@@ -234,16 +234,20 @@ def last_generation(run) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, bool]
     """
     from . import growth
 
+    from .evolve import load_checkpoint_arrays
+    from .files import load_npz
+
     path = run.path / "final_population.npz"
     if path.exists():
-        with np.load(path) as z:
-            return z["morphology"], z["fitness"], z["population"], int(z["generation"]), True
+        z = load_npz(path, what="a final population", keys=("morphology", "fitness", "population", "generation"),
+                     fix="restore it from git")
+        return z["morphology"], z["fitness"], z["population"], int(z["generation"]), True
     path = run.path / "checkpoint.npz"
     if not path.exists():
         raise ValueError(f"{run.path}: the run has neither final_population.npz nor checkpoint.npz")
-    with np.load(path) as z:
-        elite, genomes, fitness = z["elite"].astype(bool), z["population"], z["fitness"]
-        gen = int(z["generation"]) - 1
+    z = load_checkpoint_arrays(run.path)
+    elite, genomes, fitness = z["elite"].astype(bool), z["population"], z["fitness"]
+    gen = int(z["generation"]) - 1
     if gen < 0 or not elite.any():
         raise ValueError(f"{run.path}: the run has no finished generation yet")
     genomes, fitness = genomes[elite], fitness[elite]

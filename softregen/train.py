@@ -51,6 +51,7 @@ uninterrupted run exactly), ``model.pt`` and ``summary.json`` at the end.
 from __future__ import annotations
 
 import csv
+import io
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -360,12 +361,26 @@ def _truncate_log(path: Path, step: int) -> None:
     """Keep the header and the rows up to ``step`` (rows after a checkpoint are redone on resume)."""
     if not path.exists():
         return
-    with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, LOG_FIELDS)
-        w.writeheader()
-        w.writerows(r for r in rows if int(r["step"]) <= step)
+    from . import files
+
+    fix = "restore it from git, or delete it and checkpoint.pt to restart the training from step 0"
+    try:
+        with open(path, newline="", encoding="utf-8") as f:
+            reader = csv.DictReader(f)
+            if "step" not in (reader.fieldnames or ()):
+                raise ValueError("no header with a step column")
+            rows = [r for r in reader if r["step"] and int(r["step"]) <= step]
+    except (KeyError, TypeError, ValueError, csv.Error) as e:  # UnicodeDecodeError is a ValueError
+        raise files.BadFile(path, f"not a training log ({files.one_line(e, 100)})", fix) from None
+    # Rows after the checkpoint are redone (a kill may cut the last one short); those up to it must all be there.
+    if [int(r["step"]) for r in rows] != list(range(1, step + 1)) or any(None in r.values() for r in rows):
+        raise files.BadFile(path, f"truncated or damaged: it should log every step up to the checkpoint's "
+                                  f"{step}, and holds {len(rows)} whole rows up to it", fix)
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, LOG_FIELDS, extrasaction="ignore")
+    w.writeheader()
+    w.writerows(rows)
+    provenance.atomic_write_text(path, buf.getvalue())
 
 
 STOP_RULES = {
@@ -394,7 +409,13 @@ def train(target, out_dir, config: TrainConfig = TrainConfig(), *, seed: int = 0
     trainer = Trainer(target, config, seed=seed)
     ckpt, log_path = out / "checkpoint.pt", out / "loss.csv"
     if ckpt.exists():
-        trainer.load_state_dict(torch.load(ckpt, map_location="cpu", weights_only=False))
+        from . import files
+
+        restart = "delete it to restart the training from step 0, or restore it from git"
+        saved = files.load_torch(ckpt, what="a training checkpoint", fix=restart,
+                                 keys=("config", "seed", "target", "model", "opt", "sched", "pool", "rng", "gen",
+                                       "step", "wall_s", "recent"))
+        trainer.load_state_dict(saved)
         _truncate_log(log_path, trainer.step)
     else:
         if log_path.exists():

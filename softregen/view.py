@@ -266,19 +266,21 @@ def write_html(fig, path, *, frame_ms: int = FRAME_MS) -> Path:
 def load_trajectory(path) -> dict:
     """A trajectory .npz as ``softregen grow --trajectory`` writes it: ``t``, ``pos``,
     ``morphology``, ``settle_time`` (and ``distance``). A file lacking them raises ValueError."""
+    from .files import BadFile, load_npz
+
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such trajectory file")
+    data = load_npz(path, what="a trajectory", keys=("t", "pos", "morphology"),
+                    fix="write one with `softregen grow RUN --trajectory FILE.npz`")
+    t, pos = np.asarray(data["t"]), np.asarray(data["pos"])
+    if t.ndim != 1 or pos.ndim != 3 or pos.shape[0] != len(t) or pos.shape[-1] != 3 or len(t) < 1:
+        raise BadFile(path, f"not a trajectory: times of shape {t.shape} and positions of shape {pos.shape} "
+                            "(want (T,) and (T, voxels, 3))")
     try:
-        with np.load(path, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
-    except (ValueError, OSError) as e:
-        raise ValueError(f"{path}: not a readable .npz file ({e})") from None
-    missing = [k for k in ("t", "pos", "morphology") if k not in data]
-    if missing:
-        raise ValueError(f"{path}: not a trajectory (no {', '.join(missing)}); "
-                         f"write one with `softregen grow RUN --trajectory FILE.npz`")
-    data["settle_time"] = float(data.get("settle_time", 0.0))
+        data["settle_time"] = float(data.get("settle_time", 0.0))
+    except (TypeError, ValueError):
+        raise BadFile(path, "not a trajectory: settle_time is not a number") from None
     return data
 
 

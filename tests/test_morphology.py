@@ -117,7 +117,7 @@ def test_vxa_written_with_paper_materials(tmp_path, l_shape):
     (lambda t: t.replace("<Z_Voxels>3</Z_Voxels>", "<Z_Voxels>4</Z_Voxels>"), "Z_Voxels is 4"),
     (lambda t: t.replace("<![CDATA[12341", "<![CDATA[1234"), "layer 0"),
     (lambda t: t.replace("<![CDATA[12341", "<![CDATA[12391"), "unknown cell type ids \\[9\\]"),
-    (lambda t: t.replace("</VXA>", ""), "not a readable"),
+    (lambda t: t.replace("</VXA>", ""), "truncated or damaged VXA"),
     (lambda t: t.split("<Structure")[0] + "</VXC></VXA>", "no <Structure>"),
 ])
 def test_corrupt_vxa_is_rejected(tmp_path, l_shape, mutate, match):

@@ -138,23 +138,32 @@ def test_pick_targets_errors_are_one_line(tmp_path, capsys):
     assert cli.main(["pick-targets", str(tmp_path), "--per-run", "0", "--out", str(tmp_path / "t")]) == 2
     assert "--per-run" in capsys.readouterr().err
     assert cli.main(["pick-targets", str(tmp_path), "--final", "-2", "--out", str(tmp_path / "t")]) == 2
-    assert "--final must be >= 0" in capsys.readouterr().err
+    assert "--final: must be >= 0" in capsys.readouterr().err
+
+
+def _run_folder(path):
+    """A folder that reads as a 3D evolution run (its config) for pick-targets' checks."""
+    from softregen import evolve, provenance
+
+    provenance.atomic_write_json(path / "config.json", {"config": evolve.EvolutionConfig.paper_3d().to_dict(),
+                                                        "seed": 0})
+    return path
 
 
 def test_pick_targets_writes_the_classes_found_and_fails_for_the_rest(tmp_path, capsys, monkeypatch):
     from softregen import cli
 
-    run, out = tmp_path / "run", tmp_path / "t"
-    run.mkdir()
-    (run / "config.json").write_text("{}")
+    run, out = _run_folder(tmp_path / "run"), tmp_path / "t"
     out.mkdir()
     for suffix in (".json", ".vxa", "_genome.npz"):  # a biped an older rule picked
         (out / f"biped{suffix}").write_text("old")
     cands = [_cand(TRIPOD, 25, 25, 26), _cand(MULTIPED, 40, 10, 41)]
     monkeypatch.setattr(targets, "candidates_from_runs", lambda *a, **k: cands)
-    assert cli.main(["pick-targets", str(run), "--out", str(out), "--candidates", str(out / "c.csv")]) == 2
+    # a partial pick (status 1, not a refusal): the classes found are written, and named
+    assert cli.main(["pick-targets", str(run), "--out", str(out), "--candidates", str(out / "c.csv")]) == 1
     err = capsys.readouterr().err.strip()
     assert err.startswith("softregen pick-targets: error: no biped:") and "[3, 6] feet" in err and "\n" not in err
+    assert err.endswith("(written: tripod, multiped)")
     assert sorted(f.name for f in out.iterdir()) == ["c.csv", "multiped.json", "multiped.vxa", "tripod.json",
                                                      "tripod.vxa"]
     assert json.loads((out / "tripod.json").read_text())["feet"] == 3
@@ -179,12 +188,10 @@ def test_kept_targets_stay_and_their_feet_are_taken():
 def test_pick_targets_keep_leaves_existing_targets_and_fills_the_rest(tmp_path, capsys, monkeypatch):
     from softregen import cli
 
-    run, out = tmp_path / "run", tmp_path / "t"
-    run.mkdir()
-    (run / "config.json").write_text("{}")
+    run, out = _run_folder(tmp_path / "run"), tmp_path / "t"
     monkeypatch.setattr(targets, "candidates_from_runs", lambda *a, **k: [_cand(TRIPOD, 25, 25, 26),
                                                                           _cand(MULTIPED, 40, 10, 41)])
-    assert cli.main(["pick-targets", str(run), "--out", str(out)]) == 2  # no biped yet
+    assert cli.main(["pick-targets", str(run), "--out", str(out)]) == 1  # no biped yet
     kept = {f: (out / f).read_bytes() for f in ("tripod.json", "tripod.vxa", "multiped.json", "multiped.vxa")}
     better_tripod = _legged([(1, 1), (1, 4), (5, 2)])
     monkeypatch.setattr(targets, "candidates_from_runs", lambda *a, **k: [

@@ -257,7 +257,7 @@ def test_progress_shows_on_stderr_and_quiet_silences_it(tmp_path, capsys):
     (["view", "BODY", "--out", "x.png"], "name it *.html"),
     (["view", "BODY", "--damage", "left", "--out", "x.html"], "--damage needs a model.pt"),
     (["view", "model.pt", "--simulate", "--out", "x.html"], "--simulate takes a body"),
-    (["view", "BODY", "--max-frames", "1", "--out", "x.html"], "--max-frames must be >= 2"),
+    (["view", "BODY", "--max-frames", "1", "--out", "x.html"], "--max-frames: must be >= 2"),
     (["view", "EMPTY", "--out", "x.html"], "no voxels"),
     (["view", "BAD.npz", "--out", "x.html"], "not a trajectory"),
     (["view", "missing.pt", "--out", "x.html"], "missing.pt"),
