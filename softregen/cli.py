@@ -2,8 +2,11 @@
 
 Each subcommand is a pair: ``_add_<name>(subparsers)`` declares its arguments and
 ``_cmd_<name>(args)`` runs it, importing the heavy modules it needs only when called, so that
-``softregen --help`` stays fast. Errors the user can fix (bad files, bad shapes) are printed
-as one line and exit with status 2, never as a traceback.
+``softregen --help`` stays fast. Errors the user can fix (bad files, bad shapes, option values
+out of range) are printed as one line and exit with status 2, never as a traceback: option
+values are checked by argparse types before any work (``COUNT``, ``STEPS``, ``SECONDS``,
+``FRACTION``, ``SEED``), files are read through ``softregen.files``, and ``main`` removes the
+outputs a failed command created (``OUTPUTS``). ``tools/bad_inputs.py`` counts the outcomes.
 """
 
 from __future__ import annotations

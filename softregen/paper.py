@@ -57,21 +57,28 @@ def require(path, rebuild: str) -> Path:
 
 
 def read_json(path, rebuild: str):
+    """Read a cached JSON object (softregen.files.load_json)."""
+    from .files import BadFile, load_json
+
     path = require(path, rebuild)
     try:
-        return json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise CacheError(f"corrupt cached result {path} ({e}); rebuild it with: {rebuild}") from None
+        return load_json(path, what="a cached JSON result")
+    except BadFile as e:
+        raise CacheError(f"corrupt cached result {e}; rebuild it with: {rebuild}") from None
 
 
 def read_table(path, rebuild: str):
-    """Read a cached CSV or parquet table."""
+    """Read a cached CSV (softregen.files.load_csv) or parquet table."""
     import pandas as pd
+
+    from .files import BadFile, load_csv
 
     path = require(path, rebuild)
     try:
-        return pd.read_parquet(path) if path.suffix == ".parquet" else pd.read_csv(path)
-    except Exception as e:  # pandas raises many kinds for a damaged file
+        return pd.read_parquet(path) if path.suffix == ".parquet" else load_csv(path)
+    except BadFile as e:
+        raise CacheError(f"corrupt cached result {e}; rebuild it with: {rebuild}") from None
+    except Exception as e:  # pyarrow raises many kinds for a damaged parquet file
         raise CacheError(f"corrupt cached result {path} ({e}); rebuild it with: {rebuild}") from None
 
 
@@ -291,12 +298,14 @@ class Trajectory:
 
     @classmethod
     def load(cls, path, rebuild: str) -> "Trajectory":
+        from .files import BadFile, load_npz
+
         path = require(Path(path), rebuild)
         try:
-            with np.load(path) as z:
-                return cls.from_dict(z)
-        except (OSError, KeyError, ValueError) as e:
-            raise CacheError(f"corrupt cached result {path} ({e}); rebuild it with: {rebuild}") from None
+            return cls.from_dict(load_npz(path, what="a cached trajectory",
+                                          keys=("t", "pos", "material", "morphology", "distance", "settle_time")))
+        except BadFile as e:
+            raise CacheError(f"corrupt cached result {e}; rebuild it with: {rebuild}") from None
 
     @property
     def empty(self) -> bool:

@@ -238,12 +238,12 @@ def test_cli_evolve_then_grow(tmp_path, capsys):
     (["grow", "{raw}", "--dim", "3", "--network", "ff", "--out", "x.vxa"], "weights"),
     (["evolve", "--dim", "2", "--seed", "-1", "--out", "x"], "--seed"),
     (["evolve", "--dim", "2", "--seed", "0", "--address", "a:1", "--out", "x"], "--backend ray"),
-    (["evolve", "--dim", "3", "--seed", "0", "--fitness-ensemble", "0", "--out", "x"], "fitness ensemble"),
+    (["evolve", "--dim", "3", "--seed", "0", "--fitness-ensemble", "0", "--out", "x"], "--fitness-ensemble: must be >= 1"),
     (["evolve", "--dim", "3", "--seed", "0", "--fitness", "stand-in", "--fitness-ensemble", "3", "--out", "x"],
      "simulator fitness only"),
     (["evolve", "--dim", "3", "--seed", "0", "--fitness", "stand-in", "--fitness-rescore", "0.2", "--out", "x"],
      "simulator fitness only"),
-    (["evolve", "--dim", "3", "--seed", "0", "--fitness-rescore", "2", "--out", "x"], "fraction"),
+    (["evolve", "--dim", "3", "--seed", "0", "--fitness-rescore", "2", "--out", "x"], "--fitness-rescore: must be in [0, 1]"),
 ])
 def test_cli_errors_are_one_line(argv, message, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)

@@ -358,10 +358,12 @@ def main(argv=None) -> int:
         shutil.rmtree(work / "cases" / f"{i:04d}", ignore_errors=True)
     secs = time.perf_counter() - t0 - t_fx
     commands = sorted({c.command for c in todo})
-    print(f"{'subcommand':14s} {'cases':>5s} " + " ".join(f"{k:>14s}" for k in KINDS))  # noqa: E231
+    # "files touched": cases of any kind that wrote, changed or removed a file
+    print(f"{'subcommand':14s} {'cases':>5s} " + " ".join(f"{k:>14s}" for k in KINDS) + "  files touched")
     for cmd in commands + ["all"]:
         rows = [r for r in results if cmd in ("all", r.case.command)]
-        print(f"{cmd:14s} {len(rows):5d} " + " ".join(f"{sum(r.kind == k for r in rows):14d}" for k in KINDS))
+        print(f"{cmd:14s} {len(rows):5d} " + " ".join(f"{sum(r.kind == k for r in rows):14d}" for k in KINDS)
+              + f" {sum(bool(r.changed) for r in rows):14d}")
     print(f"fixtures {t_fx:.1f} s, {len(results)} cases {secs:.1f} s (in-process, one core; the machine is shared)")
     if args.list:
         for r in results:
