@@ -86,7 +86,7 @@ def _starts_with(path: Path, magic: bytes, what: str, fix: str) -> Path:
     """``path`` if it starts as its kind must; a file of another kind is named by what it holds."""
     with open(path, "rb") as f:
         head = f.read(len(magic))
-    if head != magic[: len(head)] or (len(head) == len(magic) and head != magic):
+    if not magic.startswith(head):  # a file cut inside the magic number is read (and found cut) below
         raise BadFile(path, f"not {what}: it holds {sniff(path)}", fix)
     return path
 

@@ -57,8 +57,9 @@ class RegenEvolutionConfig:
         self.ga_params()
         if self.damage not in damage.CUTS:
             raise ValueError(f"unknown damage {self.damage!r}; choose one of {', '.join(damage.CUTS)}")
-        if self.generations < 0 or self.checkpoint_every < 1:
-            raise ValueError("generations must be >= 0 and checkpoint_every >= 1")
+        if self.generations < 1 or self.checkpoint_every < 1:  # a run of no generation has no best to report
+            raise ValueError(f"generations and checkpoint_every must be >= 1, got {self.generations} and "
+                             f"{self.checkpoint_every}")
 
     @classmethod
     def paper(cls, network: str = "ff", **overrides) -> "RegenEvolutionConfig":
@@ -186,6 +187,7 @@ def _close(a, b, atol: float = 1e-5) -> bool:
 
 RESTART = "delete it to restart the run from generation 0, or restore it from git"
 RESTORE = "restore it from git, or start the run again in a new --out folder"
+REGEN_CONFIG_KEYS = ("config", "seed", "target_layers", "start_layers")  # config.json's header
 
 
 def _checkpoint_arrays(out: Path) -> dict:
@@ -243,7 +245,7 @@ def run(config: RegenEvolutionConfig, task: RegenTask, seed: int, out, *, progre
     prov_path = out / "provenance.json"
     prov = provenance.read_run_record(prov_path) if prov_path.exists() else provenance.record(config, seed)
     if (out / "config.json").exists():
-        old = files.load_json(out / "config.json", what="a regeneration run's config.json", keys=("config",),
+        old = files.load_json(out / "config.json", what="a regeneration run's config.json", keys=REGEN_CONFIG_KEYS,
                               fix=RESTORE)
         if isinstance(old.get("config"), dict):  # fields added since the run began take their defaults
             old["config"] = {**asdict(RegenEvolutionConfig()), **old["config"]}
@@ -377,5 +379,5 @@ def load_result(path) -> dict:
     res["generations"] = files.load_csv(path / "generations.csv", what="a table of generations",
                                         columns=("generation", "best"), fix=fix)
     res["config"] = files.load_json(path / "config.json", what="a regeneration run's config.json",
-                                    keys=("config",), fix=fix)
+                                    keys=REGEN_CONFIG_KEYS, fix=fix)
     return res

@@ -54,6 +54,8 @@ def test_bad_inputs_exit_2_with_one_line_and_leave_nothing(command, fixtures, ca
         lines = r.stderr.strip().splitlines()
         ok = (r.rc == 2 and not r.traceback and not r.hung and not r.changed and len(lines) == 1
               and lines[0].startswith(f"softregen {command}: error: "))
+        if ok and (case.files or case.edits) and ": " in case.label:  # a bad file is named
+            ok = Path(case.label.split(": ")[0]).name in lines[0]
         if not ok:
             bad.append(f"{case.label}: rc {r.rc}, changed {r.changed}, stderr {r.stderr[-300:]!r}")
     assert not bad, f"{len(bad)} of {len(todo)} cases:\n" + "\n".join(bad)

@@ -172,9 +172,10 @@ def _folder_cases(fx, command, argv, folder, names, *, others=True):
                        edits={f"{folder}/{name}": data})
 
 
-def _setting_cases(command, base, settings, files=None):
+def _setting_cases(command, base, settings, files=None, what=""):
     for extra in settings:
-        yield Case(command, " ".join(extra), tuple(base) + tuple(extra), files=dict(files or {}))
+        yield Case(command, " ".join([what] * bool(what) + list(extra)), tuple(base) + tuple(extra),
+                   files=dict(files or {}))
 
 
 def cases(fx: Path) -> list[Case]:
@@ -256,20 +257,20 @@ def cases(fx: Path) -> list[Case]:
                                               ["--checkpoint-every", "0"], ["--max-restarts", "-1"],
                                               ["--dead-patience", "-1"], ["--lr", "nan"]])
     out += _setting_cases("train-regen", ["train-regen", str(fx / "empty7.npy"), "--out", "{w}/run", "--tiny",
-                                          "--quiet"], [[]])
+                                          "--quiet"], [[]], what="a target with no voxels")
     re = ["regen-evolve", str(fx / "body.npy"), "--out", "{w}/run", "--quiet"]
     out += _setting_cases("regen-evolve", re, [["--generations", "0"], ["--generations", "-1"],
                                                ["--population", "0"],
                                                ["--damage", "sideways", "--tiny"]])
     out += _setting_cases("regen-evolve", ["regen-evolve", str(fx / "empty7.npy"), "--out", "{w}/run", "--quiet"],
-                          [["--tiny"]])
+                          [["--tiny"]], what="a target with no voxels")
     out += _setting_cases("regen-evolve", ["regen-evolve", str(fx / "body.npy"), "--tiny", "--quiet", "--out"],
-                          [["{w}/a_file"]], files={"a_file": b"not a folder\n"})
+                          [["{w}/a_file"]], files={"a_file": b"not a folder\n"}, what="--out naming a file")
     pt = ["pick-targets", str(fx / "evo_done"), "--out", "{w}/t"]
     out += _setting_cases("pick-targets", pt, [["--per-run", "0"], ["--final", "-1"], ["--min-distance", "nan"],
                                                ["--min-distance", "-1"]])
     out += _setting_cases("pick-targets", ["pick-targets", str(fx / "evo_2d"), "--per-run", "1", "--out", "{w}/t"],
-                          [[]])
+                          [[]], what="a 2D run")
     gr = ["grow", str(fx / "genome.npz")]
     out += _setting_cases("grow", gr, [["--out", "{w}/b.npy", "--trajectory", "{w}/t.npz", "--record-every", "0"],
                                        ["--out", "{w}/b.txt"], ["--out", "{w}/a_file/b.npy"]],
