@@ -167,8 +167,6 @@ def _add_evolve(sub):
 def _cmd_evolve(args):
     from . import backends, evolve
 
-    if args.seed < 0:
-        raise UserError(f"--seed must be >= 0, got {args.seed}")
     if args.address and args.backend != "ray":
         raise UserError("--address needs --backend ray")
     try:
@@ -182,12 +180,14 @@ def _cmd_evolve(args):
     except ValueError as e:
         raise UserError(str(e)) from None
     _check_run_folder(args.out)
-    fitness = config.make_fitness()
-    if config.fitness == "simulator":
-        sim = fitness.sim_config(0)
-        if sim.settle_time >= sim.sim_time:
-            raise UserError(f"the settle time ({sim.settle_time} s) must be shorter than the simulated time "
-                            f"({sim.sim_time} s): nothing would be actuated")
+    try:
+        fitness = config.make_fitness()
+        sim = fitness.sim_config(0) if config.fitness == "simulator" else None
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    if sim is not None and sim.settle_time >= sim.sim_time:
+        raise UserError(f"the settle time ({sim.settle_time} s) must be shorter than the simulated time "
+                        f"({sim.sim_time} s): nothing would be actuated")
     try:
         backend = backends.make_backend(args.backend, fitness, address=args.address,
                                         workers=args.workers)
@@ -309,8 +309,6 @@ def _cmd_grow(args):
     if args.trajectory:
         from . import evolve
 
-        if args.record_every < 1:
-            raise UserError("--record-every must be >= 1")
         info = evolve.save_trajectory(args.trajectory, body, gcfg.dim, record_every=args.record_every)
         print(f"{args.trajectory}: {info['frames']} frames, distance {info['distance']:.3f} voxel lengths")
     print(f"{out}: {morphology.num_voxels(body)} voxels, {morphology.counts(body)}")
@@ -780,14 +778,6 @@ def _cmd_view(args):
     out = Path(args.out)
     if out.suffix.lower() not in (".html", ".htm"):
         raise UserError(f"--out {out}: the view is an HTML file; name it *.html")
-    if args.max_frames < 2:
-        raise UserError(f"--max-frames must be >= 2, got {args.max_frames}")
-    if args.record_every < 1:
-        raise UserError(f"--record-every must be >= 1, got {args.record_every}")
-    if args.every is not None and args.every < 1:
-        raise UserError(f"--every must be >= 1, got {args.every}")
-    if args.grow_steps < 0 or args.steps < 0:
-        raise UserError("--steps and --grow-steps must be >= 0")
     src = args.robot
     kind = "model" if src.endswith(".pt") else "trajectory" if src.endswith(".npz") else "body"
     if args.damage and kind != "model":
@@ -906,10 +896,6 @@ def _add_pick_targets(sub):
 def _cmd_pick_targets(args):
     from . import morphology, targets
 
-    if args.per_run < 1:
-        raise UserError(f"--per-run must be >= 1, got {args.per_run}")
-    if args.final < 0:
-        raise UserError(f"--final must be >= 0, got {args.final}")
     from .evolve import load_checkpoint_arrays, load_run
     from .files import load_json
 
@@ -923,7 +909,7 @@ def _cmd_pick_targets(args):
                             f"(softregen evolve --dim 3)")
         if args.final and not (Path(r) / "final_population.npz").exists() and (Path(r) / "checkpoint.npz").exists():
             load_checkpoint_arrays(r)
-            unfinished[Path(r).name] = len(run.best.get("fitness", ()))
+            unfinished[r] = len(run.best.get("fitness", ()))
     min_d = targets.MIN_DISTANCE if args.min_distance is None else args.min_distance
     kept = {}
     if args.keep:
@@ -935,9 +921,8 @@ def _cmd_pick_targets(args):
                     kept[cls] = int(feet)
                 except (ValueError, TypeError) as e:
                     raise UserError(f"{record}: not a target record with its number of feet ({e})") from None
-    for name, done in unfinished.items():
-        print(f"{name}: unfinished ({done} generations): its last generation's elites stand in for the final "
-              f"population")
+    for r, done in unfinished.items():
+        print(f"{r}: unfinished ({done} generations): its last generation's elites stand in for the final population")
     for cls, feet in kept.items():
         print(f"{args.out}/{cls}.vxa: kept ({feet} feet)")
     try:
@@ -958,7 +943,8 @@ def _cmd_pick_targets(args):
     targets.write_targets(picks, args.out, min_distance=min_d,
                           extra={"candidates": len(cands), "runs": [Path(r).name for r in args.runs],
                                  "per_run": args.per_run, "final": args.final,
-                                 **({"unfinished_runs": unfinished} if unfinished else {})})
+                                 **({"unfinished_runs": {Path(r).name: n for r, n in unfinished.items()}}
+                                    if unfinished else {})})
     for cls, c in picks:
         print(f"{args.out}/{cls}.vxa: {c.run} generation {c.generation}, {c.feet} feet, "
               f"{morphology.num_voxels(c.morphology)} voxels, robust distance {c.robust_distance:.2f} "
