@@ -200,7 +200,7 @@ $(addprefix $(REGEN)/,$(addsuffix /model.pt,$(PAPER_TARGETS))): $(REGEN)/%/model
 # (robust_3d_<network>_p100_g300_s<seed>). The runs still to do are read from the run folders'
 # own records (`softregen campaign NAME --pending`), never from file times, so `make -n` on a
 # fresh clone lists only them; each one resumes from its checkpoint, and a run another process
-# is writing is refused (its run.lock). CAMPAIGN_RUNS=N stops at seeds 0 .. N-1 of each network.
+# is writing is refused (the folder's flock). CAMPAIGN_RUNS=N stops at seeds 0 .. N-1 of each network.
 # On a Ray cluster: `softregen campaign fig4b --address ADDR` sends whole runs to it.
 # `make -f data.mk paper-status` shows every run's generation, hours spent and left.
 CAMPAIGN_RUNS ?=

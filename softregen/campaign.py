@@ -11,8 +11,8 @@ Fig. 4b), so it is made to be stopped and started again at any point:
   clone redoes nothing;
 * an unfinished run resumes from its checkpoint (``softregen.evolve.run``), and a run stopped
   by SIGTERM ends cleanly after its current generation;
-* a process writing a run holds an exclusive lock on the folder's ``run.lock``
-  (``evolve.run_lock``), so two processes never write one run;
+* a process writing a run holds an exclusive lock on the folder (``evolve.run_lock``), so two
+  processes never write one run;
 * runs are handed out unfinished first, then by seed with the networks alternating, so both
   curves grow alike; one per core (``run_local``, or ``make -f data.mk -j2 paper-fig3b``), or as
   whole runs to a Ray cluster (``run_ray``), in sessions of a few generations whose files come
@@ -125,22 +125,25 @@ class RunState:
 
 
 def _generation_walls(path: Path) -> list[float]:
-    """The wall_s column of a run's generations.csv (empty when there is none)."""
+    """The wall_s column of a run's generations.csv (empty when there is none); a damaged file
+    raises ``files.BadFile`` naming it."""
+    from .files import BadFile, load_csv
+
     csv = path / "generations.csv"
     if not csv.exists():
         return []
-    lines = csv.read_text().splitlines()
-    if len(lines) < 2:
-        return []
-    col = lines[0].split(",").index("wall_s")
-    return [float(line.split(",")[col]) for line in lines[1:] if line]
+    fix = "restore it from git (the run's checkpoint holds its generations)"
+    table = load_csv(csv, what="a run's generations table", columns=("wall_s",), fix=fix)
+    if table["wall_s"].isna().any():
+        raise BadFile(csv, "truncated (a row is cut short)", fix)
+    return [float(v) for v in table["wall_s"]]
 
 
 def run_state(run: Run, root) -> RunState:
     path = run.path(root)
     walls = _generation_walls(path)
     prov = path / "provenance.json"
-    evolved = prov.exists() and json.loads(prov.read_text()).get("status") == "complete" \
+    evolved = prov.exists() and provenance.read_run_record(prov).get("status") == "complete" \
         and not (path / "checkpoint.npz").exists()
     return RunState(len(walls), evolved and (path / "best_trajectory.npz").exists(), float(sum(walls)),
                     (path / "config.json").exists())

@@ -972,14 +972,14 @@ def _add_campaign(sub):
                     "ones resume from their checkpoints, and a run being written by another process is refused.")
     p.add_argument("name", choices=("fig3b", "fig4b"), help="the figure whose runs to make")
     p.add_argument("--data", default="data/evolution", metavar="DIR", help="folder of the run folders (default data/evolution)")
-    p.add_argument("--runs-per-network", type=int, default=None, metavar="N",
+    p.add_argument("--runs-per-network", type=_whole(1, 1000), default=None, metavar="N",
                    help="seeds 0 .. N-1 of each network (default: the paper's, 10 for fig3b and 24 for fig4b)")
-    p.add_argument("--jobs", type=int, default=2, help="runs at a time on this machine, one core each (default 2)")
+    p.add_argument("--jobs", type=COUNT, default=2, help="runs at a time on this machine, one core each (default 2)")
     p.add_argument("--only", nargs="+", default=None, metavar="RUN",
                    help="run only these run folders of the campaign, one after another in this process")
     p.add_argument("--address", default=None,
                    help="send whole runs to the Ray cluster at this address (default: $RAY_ADDRESS if set)")
-    p.add_argument("--session-generations", type=int, default=10, metavar="G",
+    p.add_argument("--session-generations", type=COUNT, default=10, metavar="G",
                    help="with a Ray cluster: generations per session, after which a run's files come back (default 10)")
     p.add_argument("--pending", action="store_true", help="print the run folders still to do, one per line, and stop")
     p.add_argument("--status", action="store_true", help="print each run's generation, hours spent and left, and stop")
@@ -994,13 +994,9 @@ def _cmd_campaign(args):
 
     camp = campaign.campaign(args.name)
     n = args.runs_per_network
-    if n is not None and not 1 <= n <= 1000:
-        raise UserError(f"--runs-per-network must be from 1 to 1000, got {n}")
-    if args.jobs < 1:
-        raise UserError(f"--jobs must be >= 1, got {args.jobs}")
-    if args.session_generations < 1:
-        raise UserError(f"--session-generations must be >= 1, got {args.session_generations}")
     root = Path(args.data)
+    if root.exists() and not root.is_dir():
+        raise UserError(f"--data {root}: not a folder")
     if args.status:
         table = campaign.status(camp, root, n)
         print(table.to_string(index=False))

@@ -231,18 +231,18 @@ class RunFolderError(ValueError):
 
 
 class RunBusy(RunFolderError):
-    """Another process is writing the run folder (it holds the folder's run.lock)."""
+    """Another process is writing the run folder (it holds the folder's lock)."""
 
 
-LOCK_NAME = "run.lock"  # in a run folder while a process writes it (not versioned)
-_HELD: dict = {}  # run folder -> [open lock file, depth]: the locks this process holds
+_HELD: dict = {}  # run folder -> [open folder descriptor, depth]: the locks this process holds
 
 
 @contextlib.contextmanager
 def run_lock(out):
-    """Hold an exclusive lock on run folder ``out`` (an flock of its run.lock, which the system
-    releases when the process dies, however it dies) for as long as the block runs; a second
-    process gets ``RunBusy`` at once. Re-entrant within one process."""
+    """Hold an exclusive lock on run folder ``out`` (an flock of the folder itself, which the
+    system releases when the process ends, however it ends, and which leaves no file behind) for
+    as long as the block runs; a second process gets ``RunBusy`` at once. Re-entrant within one
+    process."""
     import fcntl
 
     out = Path(out).resolve()
@@ -250,26 +250,22 @@ def run_lock(out):
         _HELD[out][1] += 1
     else:
         out.mkdir(parents=True, exist_ok=True)
-        f = open(out / LOCK_NAME, "a+")
+        fd = os.open(out, os.O_RDONLY)
         try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            f.close()
-            raise RunBusy(f"{out} is being written by another process (it holds {LOCK_NAME}); "
+            os.close(fd)
+            raise RunBusy(f"{out} is being written by another process (it holds the folder's lock); "
                           "wait for it to finish or stop it (SIGTERM stops a run after its generation)") from None
-        f.seek(0)
-        f.truncate()
-        f.write(f"{os.getpid()}\n")
-        f.flush()
-        _HELD[out] = [f, 1]
+        _HELD[out] = [fd, 1]
     try:
         yield out
     finally:
         _HELD[out][1] -= 1
         if not _HELD[out][1]:
-            f = _HELD.pop(out)[0]
-            fcntl.flock(f, fcntl.LOCK_UN)
-            f.close()
+            fd = _HELD.pop(out)[0]
+            fcntl.flock(fd, fcntl.LOCK_UN)
+            os.close(fd)
 
 
 # --- the files of a run folder ---------------------------------------------------------------
@@ -559,7 +555,7 @@ def _run_locked(config, seed, out: Path, backend, progress, stop_after, backend_
                 f"{out} holds a run with a different config or seed (seed {old_seed}, "
                 f"{old_cfg}); use another --out folder")
     else:
-        if any(p.name != LOCK_NAME for p in out.iterdir()):
+        if any(out.iterdir()):
             raise RunFolderError(f"{out} is not empty and holds no evolution run; use an empty or new folder")
         provenance.atomic_write_json(out / "config.json", {
             "config": config.to_dict(), "seed": seed, "growth": gcfg.to_dict(),

@@ -135,8 +135,8 @@ def test_cli_campaign_pending_and_errors(tmp_path, capsys):
     assert cli.main(["campaign", "fig3b", "--data", str(root), "--pending", "--runs-per-network", "2"]) == 0
     assert capsys.readouterr().out.split() == ["2d_ff_p300_g500_s0", "2d_lstm_p300_g500_s0",
                                                 "2d_ff_p300_g500_s1", "2d_lstm_p300_g500_s1"]
-    for argv, msg in [(["--jobs", "0"], "--jobs must be >= 1"),
-                      (["--runs-per-network", "0"], "--runs-per-network must be from 1"),
+    for argv, msg in [(["--jobs", "0"], "--jobs: must be >= 1, got 0"),
+                      (["--runs-per-network", "0"], "--runs-per-network: must be"),
                       (["--only", "2d_ff_p30_g20_s0"], "is not a run of campaign fig3b")]:
         assert cli.main(["campaign", "fig3b", "--data", str(root), *argv]) == 2
         err = capsys.readouterr().err

@@ -126,6 +126,8 @@ def build_fixtures(root) -> Path:
                      stop_after=2, target_name=str(f / "body.npy"))
     _quiet_main(["regen-evolve", f / "body.npy", "--out", f / "regen_done", "--tiny", "--quiet"])
     (f / "config.json").write_bytes((f / "evo_done" / "config.json").read_bytes())
+    # a campaign's data folder: a run folder under a campaign run's name (of another config)
+    shutil.copytree(f / "evo_2d", f / "camp" / "2d_ff_p300_g500_s0")
     return f
 
 
@@ -276,6 +278,16 @@ def cases(fx: Path) -> list[Case]:
                                        ["--out", "{w}/b.txt"], ["--out", "{w}/a_file/b.npy"]],
                           files={"a_file": b"not a folder\n"})
     out += _setting_cases("grow", ["grow", str(fx / "evo_done"), "--out", "{w}/b.npy"], [["--generation", "99"]])
+    # campaigns: the run folders' records they read, and their settings
+    for action in ("--status", "--pending"):
+        out += _folder_cases(fx, "campaign", ["campaign", "fig3b", "--data", "{w}/camp", action], "camp",
+                             ["2d_ff_p300_g500_s0/provenance.json", "2d_ff_p300_g500_s0/generations.csv"])
+    cp = ["campaign", "fig3b", "--data", "{w}/camp"]
+    out += _setting_cases("campaign", cp, [["--jobs", "0"], ["--runs-per-network", "0"], ["--session-generations", "0"],
+                                           ["--only", "2d_ff_p30_g20_s0"], ["--only", "2d_ff_p300_g500_s0"]],
+                          files={"camp": "camp"}, what="")
+    out += _setting_cases("campaign", ["campaign", "fig3b", "--pending", "--data"], [["{w}/a_file"]],
+                          files={"a_file": b"not a folder\n"}, what="--data naming a file")
     return out
 
 
