@@ -299,10 +299,12 @@ def grow(genomes, config: GrowthConfig, *, history: bool = False, chunk: int | N
     ``start`` replaces the single-cell seed by a given body, ``(types, alpha)`` of the body
     region's shape, for every genome: regrowth of a damaged body (paper section 4.1). An LSTM's
     memory then starts at ``lstm_init`` in the cells with alpha > 0 and at zero elsewhere.
+    ``start`` arrays of shape (P, *body shape) give each genome its own start (many damaged
+    bodies regrown by one genome repeated: the damage sweeps).
     """
     g = _as_genome_batch(genomes, config)
     if start is not None:
-        start = _as_start(start, config)
+        start = _as_start(start, config, len(g))
     if chunk is None:
         chunk = default_chunk(config)
     elif isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
@@ -310,7 +312,8 @@ def grow(genomes, config: GrowthConfig, *, history: bool = False, chunk: int | N
     if threads is None and len(g) < CHUNK:
         threads = 1
     with _torch_threads(threads):
-        parts = [_grow_batch(g[i:i + chunk], config, history, start) for i in range(0, max(len(g), 1), chunk)]
+        parts = [_grow_batch(g[i:i + chunk], config, history, _start_slice(start, i, chunk))
+                 for i in range(0, max(len(g), 1), chunk)]
     body = np.concatenate([q[0] for q in parts])
     if config.prune_unattached:
         body = prune_unattached(body)
@@ -335,22 +338,33 @@ def _alive(state: torch.Tensor, config: GrowthConfig, cells_padded: int) -> torc
     return a[(slice(None),) + (slice(m, m + s),) * d].reshape(state.shape[0], -1) > config.alive_threshold
 
 
-def _as_start(start, config: GrowthConfig) -> tuple[torch.Tensor, torch.Tensor]:
-    """Validate a ``(types, alpha)`` start state and flatten it in the body region's order."""
+def _start_slice(start, i: int, n: int):
+    """The starts of genomes i..i+n: a shared start (1D per part) is everyone's."""
+    if start is None or start[0].ndim == 1:
+        return start
+    return start[0][i:i + n], start[1][i:i + n]
+
+
+def _as_start(start, config: GrowthConfig, population: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """Validate a ``(types, alpha)`` start state and flatten it in the body region's order:
+    (cells,) for one start shared by all, (population, cells) for one start per genome."""
     try:
         types, alpha = start
     except (TypeError, ValueError):
         raise ValueError("start must be a (types, alpha) pair of arrays") from None
     types, alpha = np.asarray(types), np.asarray(alpha, dtype=np.float32)
     shape = config.body_shape
-    if types.shape != shape or alpha.shape != shape:
-        raise ValueError(f"start types and alpha must both have the body shape {shape}, "
-                         f"got {types.shape} and {alpha.shape}")
+    per = types.ndim == len(shape) + 1
+    want = ((population,) if per else ()) + shape
+    if types.shape != want or alpha.shape != want:
+        raise ValueError(f"start types and alpha must both have the body shape {shape} (or one per genome, "
+                         f"{(population,) + shape}), got {types.shape} and {alpha.shape}")
     if not np.issubdtype(types.dtype, np.integer) or types.min() < 0 or types.max() >= NUM_CELL_TYPES:
         raise ValueError(f"start types must be integer cell type ids 0-{NUM_CELL_TYPES - 1}")
     if not np.isfinite(alpha).all():
         raise ValueError("start alpha holds non-finite values")
-    return (torch.as_tensor(types.reshape(-1).astype(np.float32)), torch.as_tensor(alpha.reshape(-1)))
+    flat = (len(types), -1) if per else (-1,)
+    return (torch.as_tensor(types.reshape(flat).astype(np.float32)), torch.as_tensor(alpha.reshape(flat)))
 
 
 def _grow_batch(g: torch.Tensor, config: GrowthConfig, history: bool, start=None):
@@ -373,8 +387,9 @@ def _grow_batch(g: torch.Tensor, config: GrowthConfig, history: bool, start=None
         h = torch.full((p, n, config.hidden), config.lstm_init)
         c = torch.full((p, n, config.hidden), config.lstm_init)
         if start is not None:  # memory reset to zero where the body was removed
-            h[:, start[1] <= 0] = 0.0
-            c[:, start[1] <= 0] = 0.0
+            gone = (start[1] <= 0).expand(p, -1)
+            h[gone] = 0.0
+            c[gone] = 0.0
     full_idx = idx.reshape(1, -1).expand(p, -1)
     hist_t, hist_a = [], []
 

@@ -190,6 +190,26 @@ def test_lstm_regrowth_does_not_depend_on_the_chunk():
                 np.testing.assert_array_equal(getattr(b, k), getattr(a, k))
 
 
+@pytest.mark.parametrize("network", ["ff", "lstm"])
+def test_one_start_per_genome_regrows_as_each_start_alone(network):
+    """Per-genome starts (the damage sweeps: one genome, many damaged bodies) give what each
+    start gives when it is the shared start, whatever the chunk."""
+    config = GrowthConfig.paper_3d(network)
+    genome = growth.random_genomes(1, config, np.random.default_rng(2), scale=0.3)[0]
+    rng = np.random.default_rng(8)
+    types = rng.integers(0, 5, (6,) + config.body_shape).astype(np.uint8)
+    alpha = np.where(types > 0, rng.random(types.shape), 0.0).astype(np.float32)
+    many = np.repeat(genome[None], 6, axis=0)
+    for chunk in (None, 4):
+        both = growth.grow(many, config, history=True, start=(types, alpha), chunk=chunk)
+        for i in range(6):
+            one = growth.grow(genome[None], config, history=True, start=(types[i], alpha[i]))
+            np.testing.assert_array_equal(both.morphology[i], one.morphology[0])
+            np.testing.assert_array_equal(both.alpha[i], one.alpha[0])
+    with pytest.raises(ValueError, match="one per genome"):
+        growth.grow(many[:5], config, start=(types, alpha))
+
+
 @pytest.mark.parametrize("chunk", [0, -3, 2.5, True])
 def test_grow_rejects_a_bad_chunk(chunk):
     config = GrowthConfig.paper_2d()
