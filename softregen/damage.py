@@ -129,6 +129,8 @@ def apply(target, mask):
 #   random:F            a random fraction F (0 < F < 1) of the body's voxels
 #   chunk:F             one face-connected region of the body of about F of its voxels, grown from
 #                       a random voxel by adding a random frontier voxel at a time
+#   ball:F              a sphere at a random voxel of the body whose radius removes about F of it
+#                       (``sphere_for_fraction``: the damage sweeps' sphere)
 #   cut:SIDE:W          the W outermost layers on one side (the paper's cuts: W = 3)
 #   repeat:K:KIND       K rounds of KIND, each followed by regrowth
 #
@@ -262,6 +264,19 @@ class Chunk(Damage):
 
 
 @dataclass(frozen=True)
+class SphereShare(Damage):
+    fraction: float  # share of the body's voxels a sphere at a random body voxel removes, about
+
+    def __str__(self):
+        return f"ball:{self.fraction:g}"
+
+    def mask(self, body, rng=None):
+        if rng is None:
+            raise DamageError(f"damage {str(self)!r} needs an rng")
+        return sphere_for_fraction(body, self.fraction, rng)[0]
+
+
+@dataclass(frozen=True)
 class Repeat(Damage):
     times: int  # rounds of damage, each followed by regrowth
     once: Damage  # the damage of one round
@@ -368,9 +383,8 @@ def parse(spec: str) -> Damage:
         if len(parts) != 3:
             raise DamageError(f"damage {spec!r}: the centre must be z,y,x, got {where!r}")
         return Sphere(radius, tuple(_number(p, "a centre coordinate", spec, int) for p in parts))
-    if head in ("random", "chunk") and rest:
-        f = _fraction(rest, spec)
-        return RandomFraction(f) if head == "random" else Chunk(f)
+    if head in ("random", "chunk", "ball") and rest:
+        return {"random": RandomFraction, "chunk": Chunk, "ball": SphereShare}[head](_fraction(rest, spec))
     if head == "cut" and rest:
         side, _, w = rest.partition(":")
         if side not in _CUT_AXIS:
@@ -380,7 +394,7 @@ def parse(spec: str) -> Damage:
             raise DamageError(f"damage {spec!r}: the width must be >= 1, got {width}")
         return Cut(side, width)
     raise DamageError(f"unknown damage {spec!r}; name one of {', '.join(CUTS)}, sphere, sphere:R, "
-                      f"sphere:R@z,y,x, random:F, chunk:F, cut:SIDE:W, repeat:K:KIND")
+                      f"sphere:R@z,y,x, random:F, chunk:F, ball:F, cut:SIDE:W, repeat:K:KIND")
 
 
 def removes_everything(body, mask) -> bool:

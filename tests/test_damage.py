@@ -87,7 +87,7 @@ def _blob():
     return m
 
 
-@pytest.mark.parametrize("spec", ["left", "sphere", "sphere:2", "sphere:2.5@3,3,3", "random:0.3", "chunk:0.5",
+@pytest.mark.parametrize("spec", ["left", "sphere", "sphere:2", "sphere:2.5@3,3,3", "random:0.3", "chunk:0.5", "ball:0.4",
                                   "cut:top:2", "repeat:10:sphere:3", "repeat:2:chunk:0.25"])
 def test_a_parsed_damage_names_itself_back(spec):
     d = damage.parse(spec)
