@@ -335,10 +335,12 @@ def _cmd_train_regen(args):
 def _add_regrow(sub):
     p = sub.add_parser("regrow", help="grow a trained NCA, damage the body and regrow it; print similarity")
     p.add_argument("model", metavar="MODEL", help="model.pt written by train-regen")
-    p.add_argument("--damage", required=True,
-                   choices=("left", "right", "top", "bottom", "front", "back", "sphere", "all"),
-                   help="one damage, or all: the six cuts over --trials runs (with --out: full evaluation)")
-    p.add_argument("--trials", type=int, default=8, help="stochastic runs for --damage all (default 8)")
+    p.add_argument("--damage", required=True, metavar="KIND",
+                   help="one damage (a cut: left, right, top, bottom, front, back; sphere; or sphere:R, "
+                        "sphere:R@z,y,x, random:F, chunk:F, ball:F, cut:SIDE:W, repeat:K:KIND), or all: "
+                        "the six cuts over --trials runs (with --out: full evaluation)")
+    p.add_argument("--trials", type=int, default=None,
+                   help="seeded trials, batched (default 1; 8 for --damage all)")
     p.add_argument("--stability-steps", type=int, default=1000,
                    help="for --damage all: steps from the seed for the stability check (default 1000)")
     p.add_argument("--out", metavar="FILE", help="for --damage all: write the evaluation (curves, bodies) as JSON")
@@ -370,28 +372,71 @@ def _cmd_regrow(args):
     if args.steps < 0 or args.grow_steps < 0:
         raise UserError("--steps and --grow-steps must be >= 0")
     if args.damage == "all":
+        if args.trials is None:
+            args.trials = 8
         return _regrow_all(args, model, payload)
-    res = train.regrow_once(model, payload["target"], args.damage, grow_steps=args.grow_steps,
-                            regrow_steps=args.steps, seed=args.seed, cell=payload["seed_cell"])
-    row = {"model": args.model, "damage": args.damage, "grow_steps": args.grow_steps,
-           "regrow_steps": args.steps, "seed": args.seed, "similarity_grown": res["similarity_grown"],
-           "similarity_damaged": res["similarity_damaged"], "similarity": res["similarity"],
-           "grows_nothing": not res["grown"].any()}
-    if row["grows_nothing"]:
-        _warn_grows_nothing(args, 1)
+    return _regrow_kind(args, model, payload)
+
+
+def _regrow_kind(args, model, payload):
+    """One named damage (softregen.damage.parse) over --trials seeded trials in one batch."""
+    import numpy as np
+
+    from . import damage, damage_sweep, metrics
+
+    try:
+        dmg = damage.parse(args.damage)
+    except damage.DamageError as e:
+        raise UserError(str(e)) from None
+    trials = 1 if args.trials is None else args.trials
+    if trials < 1:
+        raise UserError("--trials must be >= 1")
+    method = damage_sweep.Differentiable(model, payload, grow_steps=args.grow_steps, regrow_steps=args.steps)
+    try:
+        res = damage_sweep.regrow_trials(method, dmg, trials, seed=args.seed)
+    except damage.DamageError as e:
+        raise UserError(str(e)) from None
+    target = method.target
+    grows_nothing = not res["grown"].any()
+    gone = res["removed_all"][0]
+    if not grows_nothing and gone.all():
+        raise UserError(f"damage {dmg} removes every voxel of the body "
+                        f"{'in every trial' if trials > 1 else 'as it was grown'}: nothing is left to regrow")
+    sim = res["similarity"][-1]
+    row = {"model": args.model, "damage": str(dmg), "rounds": dmg.rounds, "trials": trials,
+           "grow_steps": args.grow_steps, "regrow_steps": args.steps, "seed": args.seed,
+           "similarity_grown": float(damage_sweep.similarities(res["grown"], target).mean()),
+           "similarity_damaged": float(res["similarity_damaged"][0].mean()),
+           "similarity": float(sim.mean()), "share_regrown": float((sim >= damage_sweep.REGROWN).mean()),
+           "removed": float(res["removed"][0].mean()), "trials_removing_everything": int(gone.sum()),
+           "similarity_per_trial": sim.tolist(), "grows_nothing": grows_nothing}
+    if dmg.rounds > 1:
+        row["similarity_per_round"] = res["similarity"].mean(1).tolist()
+    if grows_nothing:
+        _warn_grows_nothing(args, trials)
+    elif gone.any():
+        print(f"softregen regrow: warning: damage {dmg} removes every voxel of the body in {int(gone.sum())} of "
+              f"{trials} trials (counted in trials_removing_everything; they regrow from nothing)", file=sys.stderr)
     if args.locomotion:
         if not metrics.sim_available():
             raise UserError("--locomotion needs the simulator (softregen.sim), which is not available")
-        row["locomotion"] = metrics.locomotion_recovery(payload["target"], res["damaged"], res["regrown"])
+        d = metrics.distances([target, *res["damaged"], *res["regrown"]])
+        dd, dr = float(np.mean(d[1:1 + trials])), float(np.mean(d[1 + trials:]))
+        ratio = (lambda v: v / d[0] if d[0] > 0 else None)
+        row["locomotion"] = {"original": d[0], "damaged": dd, "regrown": dr,
+                             "damaged_ratio": ratio(dd), "regrown_ratio": ratio(dr)}
     if args.json:
         print(json.dumps(row))
     else:
-        print(f"{args.damage}: similarity grown {row['similarity_grown']:.4f}, damaged "
-              f"{row['similarity_damaged']:.4f}, regrown after {args.steps} steps {row['similarity']:.4f}")
+        of = "" if trials == 1 else f" (mean of {trials} trials; {100 * row['share_regrown']:.0f} % regrown to >= 99 %)"
+        print(f"{dmg}: removed {100 * row['removed']:.1f} % of the body; similarity grown "
+              f"{row['similarity_grown']:.4f}, damaged {row['similarity_damaged']:.4f}, regrown after "
+              f"{args.steps} steps{'' if dmg.rounds == 1 else f' x {dmg.rounds} rounds'} {row['similarity']:.4f}{of}")
         if args.locomotion:
             loc = row["locomotion"]
+            r = (lambda v: "n/a" if v is None else f"{v:.2f}")
             print(f"distance original {loc['original']:.3f}, damaged {loc['damaged']:.3f} "
-                  f"({loc['damaged_ratio']:.2f}), regrown {loc['regrown']:.3f} ({loc['regrown_ratio']:.2f})")
+                  f"({r(loc['damaged_ratio'])}), regrown {loc['regrown']:.3f} ({r(loc['regrown_ratio'])})")
     return 0
 
 
@@ -457,6 +502,86 @@ def _regrow_all(args, model, payload):
         provenance.atomic_write_json(args.out, res)
     print(json.dumps(summary) if args.json else
           "; ".join(f"{k} {v:.4f}" for k, v in summary.items() if isinstance(v, float)))
+    return 0
+
+
+# --- sweep-damage (issue 28: regrowth against the share of the body removed) ------------------
+
+def _add_sweep_damage(sub):
+    p = sub.add_parser("sweep-damage", help="regrowth and walking against the share of the body removed "
+                                            "(random, chunk, sphere) and under repeated damage")
+    p.add_argument("model", metavar="MODEL", help="model.pt written by train-regen (the differentiable NCA)")
+    p.add_argument("--evolved", metavar="DIR", help="a finished regen-evolve run of the same body (its best genome "
+                                                    "regrows too)")
+    p.add_argument("--grown-by", metavar="GENOME", help="with --evolved: the growth genome that grew the body "
+                                                       "(<class>_genome.npz), whose alphas the damaged start keeps")
+    p.add_argument("--out", required=True, metavar="DIR", help="folder for trials.csv, repeat.csv, examples.json, "
+                                                               "summary.json (resumes a sweep stopped there)")
+    p.add_argument("--tiny", action="store_true", help="toy sizes (SweepConfig.tiny), for tests")
+    p.add_argument("--trials", type=int, help="trials per point (default 20)")
+    p.add_argument("--locomotion-trials", type=int, help="of those, simulated (default 5)")
+    p.add_argument("--fractions", help="comma-separated shares removed (default 0.1,...,0.9)")
+    p.add_argument("--repeat", metavar="KIND", help="the repeated damage (default repeat:10:sphere:3)")
+    p.add_argument("--no-locomotion", action="store_true", help="similarity only (no simulation)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_sweep_damage)
+
+
+def _cmd_sweep_damage(args):
+    import torch
+
+    from . import damage, damage_sweep, evolve, regen_evolve
+    from .nca import load_model
+
+    torch.set_num_threads(max(1, args.threads))
+    kw = {"seed": args.seed}
+    try:
+        if args.trials is not None:
+            kw["trials"] = args.trials
+        if args.locomotion_trials is not None:
+            kw["locomotion_trials"] = args.locomotion_trials
+        if args.fractions:
+            kw["fractions"] = tuple(float(f) for f in args.fractions.split(","))
+        if args.repeat:
+            if damage.parse(args.repeat).rounds < 2:
+                raise UserError(f"--repeat must be a repeat:K:KIND damage, got {args.repeat!r}")
+            kw["repeat"] = args.repeat
+        cfg = (damage_sweep.SweepConfig.tiny if args.tiny else damage_sweep.SweepConfig.paper)(**kw)
+    except ValueError as e:  # DamageError included
+        raise UserError(f"bad sweep settings: {e}") from None
+    try:
+        model, payload = load_model(args.model)
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    if "target" not in payload:
+        raise UserError(f"{args.model} holds no target morphology (not written by train-regen?)")
+    methods = [damage_sweep.Differentiable(model, payload, grow_steps=cfg.grow_steps, regrow_steps=cfg.regrow_steps)]
+    if args.grown_by and not args.evolved:
+        raise UserError("--grown-by needs --evolved")
+    if args.evolved:
+        try:
+            res = regen_evolve.load_result(args.evolved)
+            rcfg = regen_evolve.RegenEvolutionConfig.from_dict(res["config"]["config"])
+            grown_by = None
+            if args.grown_by:
+                genome, gcfg, _ = evolve.load_genome(args.grown_by)
+                grown_by = (genome, gcfg)
+            methods.append(damage_sweep.Evolved(res["genome"], rcfg, res["target"], grown_by=grown_by))
+        except (ValueError, KeyError) as e:
+            raise UserError(f"{args.evolved}: {e}") from None
+    try:
+        summary = damage_sweep.run(methods, cfg, args.out, locomotion=not args.no_locomotion, progress=not args.quiet)
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    for row in summary["table"]:
+        print(f"{row['method']:>14} {row['kind']:>6}: median trial regrows >= 99 % up to {row['largest_regrown']:g}"
+              f" removed; and walks >= 90 % up to {row['largest_regrown_and_walking']:g}")
+    for row in summary["repeat_final"]:
+        print(f"{row['method']:>14} after {row['rounds']} rounds of {cfg.repeat.split(':', 2)[2]}: "
+              f"mean similarity {row['mean_similarity']:.4f}")
+    print(f"softregen sweep-damage: wrote {args.out} ({summary['units_wall_s']:.0f} s of sweep)", file=sys.stderr)
     return 0
 
 
@@ -894,7 +1019,7 @@ def _cmd_pick_targets(args):
 # --- registry -----------------------------------------------------------------------------
 
 SUBCOMMANDS = [_add_info, _add_convert, _add_simulate, _add_evolve, _add_grow, _add_train_regen, _add_regrow,
-               _add_regen_evolve, _add_pick_targets, _add_view]
+               _add_sweep_damage, _add_regen_evolve, _add_pick_targets, _add_view]
 
 
 def build_parser() -> argparse.ArgumentParser:

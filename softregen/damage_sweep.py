@@ -193,8 +193,8 @@ def regrow_trials(method, dmg: damage.Damage, trials: int, *, seed: int = 0, int
     regrowth left) and regrow, all trials in one batch.
 
     Returns per trial and round (arrays (rounds, trials)): ``removed``, the share of the body's
-    voxels the damage removed; ``removed_all``, whether it left none (a body with none left to
-    damage counts too); ``similarity_damaged`` and ``similarity``; and the intact, damaged and
+    voxels the damage removed; ``removed_all``, whether it removed every voxel (a body
+    already empty, which no damage can hit, is not counted); ``similarity_damaged`` and ``similarity``; and the intact, damaged and
     regrown bodies of the last round, (trials, Z, Y, X). ``regrow_s`` is the time spent regrowing.
     """
     state = method.intact(trials, seed) if intact is None else intact
@@ -207,8 +207,8 @@ def regrow_trials(method, dmg: damage.Damage, trials: int, *, seed: int = 0, int
         masks = _masks(dmg.each, bodies, np.random.default_rng(_seed(seed, 1, r)))
         voxels = (bodies > 0).reshape(trials, -1).sum(1)
         hit = ((bodies > 0) & masks).reshape(trials, -1).sum(1)
-        out["removed"].append(np.where(voxels > 0, hit / np.maximum(voxels, 1), 1.0))
-        out["removed_all"].append(hit == voxels)
+        out["removed"].append(hit / np.maximum(voxels, 1))
+        out["removed_all"].append((hit == voxels) & (voxels > 0))
         state = method.damage(state, masks)
         damaged = method.types(state)
         out["similarity_damaged"].append(similarities(damaged, target))
