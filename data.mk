@@ -224,3 +224,17 @@ $(EVO)/side_%/best.vxa:
 $(REGEN_EVO)/side_%_ff/locomotion.json: $(EVO)/side_%/best.vxa
 	$(SOFTREGEN) regen-evolve $< --grown-by $(EVO)/side_$*/best_genome.npz --network ff --population 1000 \
 	  --generations $(SIDE_REGEN_GENERATIONS) --damage left --seed 0 --world side --quiet --locomotion --out $(@D)
+
+# --- damage sweeps (issue 28; notebook fig_damage_sweeps) --------------------------------------
+# Regrowth and walking against the share of the body removed (random, chunk, sphere; 0.1-0.9,
+# 20 trials per point, the first 5 simulated) and under 10 rounds of sphere damage, for each
+# target by both methods: the differentiable NCA (data/regen/<t>/model.pt) and the evolved
+# feed-forward regeneration NCA (data/regen_evolved/<t>_ff, trained for the left cut only).
+# Resumable: rerun the same command after an interruption. Run one target at a time.
+DAMAGE_SWEEP := data/damage_sweep
+$(foreach t,$(PAPER_TARGETS),$(DAMAGE_SWEEP)/$(t)/summary.json): $(DAMAGE_SWEEP)/%/summary.json: \
+  $(REGEN)/%/eval.json $(REGEN_EVO)/%_ff/locomotion.json
+	$(SOFTREGEN) sweep-damage $(REGEN)/$*/model.pt --evolved $(REGEN_EVO)/$*_ff \
+	  --grown-by $(TARGETS_DIR)/$*_genome.npz --seed 0 --quiet --out $(@D)
+.PHONY: damage-sweeps
+damage-sweeps: $(foreach t,$(PAPER_TARGETS),$(DAMAGE_SWEEP)/$(t)/summary.json)

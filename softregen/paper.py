@@ -676,6 +676,52 @@ def load_evolved_regen(scale_name: str | None = None, *, locomotion: bool = True
     return out
 
 
+# --- damage sweeps (issue 28; notebook fig_damage_sweeps) -----------------------------------------
+
+METHOD_LABELS = {"differentiable": "differentiable (4.2)", "evolved": "evolved (4.1, left cut only)"}
+
+
+def _toy_damage_sweep() -> Path:
+    """A toy sweep at SCALE=tiny: a 10-step train-regen and the toy regen-evolve run on walker.vxa."""
+    from . import cli
+
+    root = scratch_dir("damage_sweep_tiny")
+    model = root / "regen" / "model.pt"
+    if not model.exists() and cli.main(["train-regen", "data/morphologies/walker.vxa", "--tiny", "--steps", "10",
+                                        "--quiet", "--out", str(model.parent)]) != 0:
+        raise RuntimeError("the toy train-regen run of the damage sweep failed")
+    evolved = _toy_evolved_regen("toy", "ff", locomotion=False)
+    out = root / "sweep"
+    if not (out / "summary.json").exists() and cli.main(
+            ["sweep-damage", str(model), "--evolved", str(evolved.path), "--tiny", "--quiet", "--out", str(out)]) != 0:
+        raise RuntimeError("the toy damage sweep failed")
+    return out
+
+
+def load_damage_sweeps(scale_name: str | None = None) -> dict:
+    """The damage sweeps by target name, each ``damage_sweep.load``'s dict plus ``paper`` (the
+    paper target it stands for): ``data/damage_sweep/<target>/`` for the evolved targets with a
+    finished sweep at SCALE=cached, one toy sweep (``toy``) at SCALE=tiny."""
+    from . import damage_sweep
+
+    scale_name = scale_name or scale()
+    if scale_name == "tiny":
+        return {"toy": {**damage_sweep.load(_toy_damage_sweep()), "paper": PAPER_TARGETS[0]}}
+    out = {}
+    for t in evolved_targets():
+        path = data_dir() / "damage_sweep" / t.name
+        if (path / "summary.json").exists():
+            try:
+                out[t.name] = {**damage_sweep.load(path), "paper": t.paper}
+            except (OSError, ValueError) as e:
+                raise CacheError(f"corrupt damage sweep {path} ({e}); rebuild it with: "
+                                 f"make -f data.mk {path}/summary.json") from None
+    if not out:
+        raise CacheError(f"no damage sweep in {data_dir() / 'damage_sweep'}; make one with: "
+                         "make -f data.mk damage-sweeps")
+    return out
+
+
 # --- the side-view world (softregen.sim2d; notebook fig_side_view_2d) -----------------------------
 
 SIDE_RUNS = "side_2d_"  # data/evolution/side_2d_<network>_p<population>_g<generations>_s<seed>
