@@ -32,7 +32,7 @@ SCALE = paper.scale()
 import numpy as np
 import pandas as pd
 
-from softregen import damage, paper_values
+from softregen import damage, damage_sweep, paper_values
 
 NETWORKS = {"ff": "feed forward", "lstm": "recurrent"}
 if SCALE == "tiny":
@@ -202,8 +202,34 @@ if further:
         f"({', '.join(f'{n}: {d:.2f} vs {e:.2f}' for n, e, d in further)})",
         body="left cut", scale="voxel lengths", paper_target="")
 
+# %% [markdown]
+# ## Damage beyond the seven of the paper (issue 28, `fig_damage_sweeps`)
+#
+# The paper claims recovery from "severe" and "extreme" damage but tests six cuts and a radius-3
+# sphere. Our sweeps remove a growing share of each body (random voxels, one connected chunk, a
+# sphere on the body) and regrow it by both methods: the row gives, per target and method, the
+# largest share removed (0.1 steps, up to the first failure) at which the median of 20 trials
+# still regrows to >= 99 %, per damage kind, and the mean similarity after the repeated damage.
+
+# %%
+sweeps = paper.load_damage_sweeps(SCALE)
+add("damage-sweep", "", "severe damage", None, "measured below, per target and method", paper_target="")
+for name, s in sweeps.items():
+    tab = damage_sweep.table(s["trials"])
+    rep = damage_sweep.repeat_final(s["repeat"]).set_index("method")
+    spec = s["summary"]["provenance"]["config"]["repeat"]
+    for method, g in tab.groupby("method", sort=False):
+        text = ", ".join(f"{k} {v:g}" for k, v in zip(g["kind"], g["largest_regrown"]))
+        add("damage-sweep", "", f"largest share removed, median regrown >= 99 % ({method})",
+            float(g["largest_regrown"].min()), text, body=name, scale="20 trials per point, 0.1 steps",
+            paper_target="")
+        add("damage-sweep", "", f"similarity after {spec} ({method})", rep.loc[method, "mean_similarity"],
+            f"{100 * rep.loc[method, 'mean_similarity']:.1f}%", body=name, scale="mean of 20 trials",
+            paper_target="")
+
 # In the paper's order of topics; within a topic, the targets in the order they were added.
-ORDER = ("evolution-2d", "evolution-3d", "regen-evolve", "table1", "train-regen", "regrow", "table2", "table3")
+ORDER = ("evolution-2d", "evolution-3d", "regen-evolve", "table1", "train-regen", "regrow", "table2", "table3",
+         "damage-sweep")
 table = pd.DataFrame(rows)
 table = table.sort_values("topic", key=lambda c: c.map(ORDER.index), kind="stable").reset_index(drop=True)
 paper.save_table(table, "table_paper_comparison")

@@ -399,9 +399,6 @@ def _regrow_kind(args, model, payload):
     target = method.target
     grows_nothing = not res["grown"].any()
     gone = res["removed_all"][0]
-    if not grows_nothing and gone.all():
-        raise UserError(f"damage {dmg} removes every voxel of the body "
-                        f"{'in every trial' if trials > 1 else 'as it was grown'}: nothing is left to regrow")
     sim = res["similarity"][-1]
     row = {"model": args.model, "damage": str(dmg), "rounds": dmg.rounds, "trials": trials,
            "grow_steps": args.grow_steps, "regrow_steps": args.steps, "seed": args.seed,
@@ -415,8 +412,9 @@ def _regrow_kind(args, model, payload):
     if grows_nothing:
         _warn_grows_nothing(args, trials)
     elif gone.any():
-        print(f"softregen regrow: warning: damage {dmg} removes every voxel of the body in {int(gone.sum())} of "
-              f"{trials} trials (counted in trials_removing_everything; they regrow from nothing)", file=sys.stderr)
+        which = "" if trials == 1 else f" in {int(gone.sum())} of {trials} trials"
+        print(f"softregen regrow: warning: damage {dmg} removes every voxel of the body{which}: nothing is left "
+              f"to regrow from (trials_removing_everything {int(gone.sum())})", file=sys.stderr)
     if args.locomotion:
         if not metrics.sim_available():
             raise UserError("--locomotion needs the simulator (softregen.sim), which is not available")

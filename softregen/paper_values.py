@@ -132,6 +132,11 @@ VALUES: tuple[PaperValue, ...] = tuple(
                    "abstract, section 5, paper.tex l. 44, 435"),
         PaperValue("regrow", "", "Fig. 9: differentiable-regrown travels further than evolution-regrown", "all three",
                    "for all three soft robots", "section 4.2.3, Fig. 9, paper.tex l. 422"),
+        # --- damage beyond the paper's seven (issue 28): the paper claims, and does not measure ---
+        PaperValue("damage-sweep", "", "severe damage", None,
+                   "\"able to recover from extreme forms of damage\"; \"capable of regenerating from severe "
+                   "damage\" (tested on six cuts of 3 of 7 columns and a radius-3 sphere)",
+                   "Fig. 1 caption, section 4.2.1, paper.tex l. 62, 328"),
     ])
 
 _INDEX = {(v.topic, v.target, v.quantity): v for v in VALUES}

@@ -165,11 +165,17 @@ def test_cli_regrow_takes_any_damage_and_trials(model_file, capsys):
     assert cli.main(base + ["--damage", "repeat:2:cut:front:1", "--trials", "2"]) == 0
     assert len(json.loads(capsys.readouterr().out)["similarity_per_round"]) == 2
     for bad, words in [("random:1.5", "fraction must be in (0, 1)"), ("cut:up:3", "unknown side"),
-                       ("sphere:0", "radius must be >= 1"), ("ball:0.5", "removes every voxel"),
-                       ("sphere:1@3,3,3", "removes every voxel")]:
+                       ("sphere:0", "radius must be >= 1"), ("sphere:2@3,9,3", "outside the 7x7x7 grid")]:
         assert cli.main(base + ["--damage", bad]) == 2
         err = capsys.readouterr().err
         assert words in err and err.count("\n") == 1 and "Traceback" not in err
+    # a damage that takes the whole (one-voxel) body is measured, and said so, not a crash or a NaN
+    for spec in ("ball:0.5", "sphere:1@3,3,3"):
+        assert cli.main(base + ["--damage", spec, "--trials", "3"]) == 0
+        out = capsys.readouterr()
+        row = json.loads(out.out)
+        assert row["trials_removing_everything"] == 3 and row["removed"] == 1.0 and np.isfinite(row["similarity"])
+        assert "removes every voxel of the body in 3 of 3 trials" in out.err
 
 
 def test_cli_sweep_damage_tiny_and_bad_settings(model_file, tmp_path, capsys):
