@@ -55,12 +55,14 @@ build/notebooks/fig_cell_types.ipynb: data/morphologies/walker.vxa
 # Which bodies stand for the paper's Biped, Tripod and Multiped (softregen.paper.regen_targets).
 TARGETS_JSON := $(wildcard data/morphologies/biped.json data/morphologies/tripod.json data/morphologies/multiped.json)
 REGEN_EVOLVED := $(wildcard data/regen_evolved/*/result.npz) $(TARGETS_JSON)
+DAMAGE_SWEEPS := $(wildcard data/damage_sweep/*/summary.json data/damage_sweep/*/trials.csv data/damage_sweep/*/repeat.csv \
+  data/damage_sweep/*/examples.json)
 build/notebooks/fig_evolved_regeneration.ipynb: $(REGEN_EVOLVED) $(wildcard data/regen_evolved/*/checkpoint.npz)
 build/notebooks/table_evolved_regeneration.ipynb: $(REGEN_EVOLVED) $(wildcard data/regen_evolved/*/locomotion.json data/regen_evolved/*/checkpoint.npz)
 build/notebooks/fig_locomotion_recovery.ipynb: $(REGEN_EVOLVED) $(wildcard data/regen_evolved/*/locomotion.json data/regen/*/eval.json)
 build/notebooks/table_paper_comparison.ipynb: $(REGEN_EVOLVED) $(wildcard data/evolution/*/generations.csv \
   data/evolution/*/provenance.json data/regen_evolved/*/locomotion.json data/regen_evolved/*/provenance.json \
-  data/regen/*/summary.json data/regen/*/eval.json)
+  data/regen/*/summary.json data/regen/*/eval.json) $(DAMAGE_SWEEPS)
 build/notebooks/fig_evolution_2d.ipynb: $(wildcard data/evolution/2d_*/generations.csv data/evolution/demo_2d_*/generations.csv \
   data/evolution/2d_*/best_trajectory.npz data/evolution/demo_2d_*/best_trajectory.npz)
 build/notebooks/fig_evolution_3d.ipynb: $(wildcard data/evolution/3d_*/generations.csv data/evolution/3d_*/best_trajectory.npz)
@@ -68,6 +70,7 @@ build/notebooks/fig_targets.ipynb: $(TARGETS_JSON) $(wildcard data/morphologies/
   data/evolution/robust_*/generations.csv)
 build/notebooks/fig_training_curves.ipynb: $(wildcard data/regen/*/loss.csv data/regen/*/summary.json) $(TARGETS_JSON)
 build/notebooks/fig_growth_nca.ipynb: $(wildcard data/regen/*/eval.json data/regen/*/model.pt) $(TARGETS_JSON)
+build/notebooks/fig_damage_sweeps.ipynb: $(DAMAGE_SWEEPS) $(TARGETS_JSON)
 build/notebooks/fig_regeneration.ipynb: $(wildcard data/regen/*/eval.json data/regen/*/model.pt) $(TARGETS_JSON)
 build/notebooks/table_similarity.ipynb: $(wildcard data/regen/*/eval.json) $(TARGETS_JSON)
 build/notebooks/table_locomotion_recovery.ipynb: $(wildcard data/regen/*/eval.json) $(TARGETS_JSON)

@@ -45,6 +45,7 @@ PAPER_ORDER = (
     "fig_animations",              # beyond the paper: the robots of Figs. 3, 4 and 8 in motion
     "fig_sim_fidelity",            # beyond the paper: the simulator against Voxelyze
     "fig_side_view_2d",            # beyond the paper: 2D walkers seen from the side (softregen.sim2d)
+    "fig_damage_sweeps",           # beyond the paper: regrowth against the share of the body removed
 )
 
 class PageError(ValueError):
