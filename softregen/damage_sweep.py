@@ -301,6 +301,7 @@ def run(methods, cfg: SweepConfig, out, *, locomotion: bool = True, progress: bo
         raise ValueError(f"{out} holds a sweep with other settings ({saved}); use another --out")
     provenance.atomic_write_json(saved, key)
     t0 = time.time()
+    prov = provenance.record(cfg.to_dict(), cfg.seed, locomotion=locomotion, methods=[m.name for m in methods])
     original = float(distances([target], cfg.sim_time)[0]) if locomotion and cfg.locomotion_trials else None
     units = [(m, k) for m in methods for k in (*cfg.kinds, "repeat")]
     parts, wall = {}, 0.0
@@ -331,8 +332,7 @@ def run(methods, cfg: SweepConfig, out, *, locomotion: bool = True, progress: bo
     summary = {"original_distance": original, "units_wall_s": wall, "wall_s_this_call": time.time() - t0,
                "regrowth_speed": speed, "table": table(trials).to_dict(orient="records"),
                "repeat_final": repeat_final(repeat).to_dict(orient="records"),
-               "provenance": provenance.record(cfg.to_dict(), cfg.seed, locomotion=locomotion,
-                                               methods=[m.name for m in methods])}
+               "provenance": prov}  # the code version of this call's start
     provenance.atomic_write_json(out / "summary.json", summary)
     return summary
 
