@@ -189,10 +189,30 @@ speed
 # %% [markdown]
 # ## Reading
 #
-# The paper's claim (section 4.2): differentiable training recovers from damage it was not shown,
-# the six cuts, after training on spheres. `reading` below states, from the table, up to which
-# fraction each method's median trial regrows (per damage kind), and the similarity after the
-# repeated damage; the cached run's numbers are in `figures/table_damage_sweeps.md`.
+# The paper claims that its differentiable NCAs recover from "severe" and "extreme" damage
+# (Fig. 1 caption, section 4.2.1), having tested six cuts of 3 of the 7 columns (about a third to
+# a half of each body) after training on radius-3 spheres. The cached sweeps (20 trials per
+# point, seed 0) **agree, and go much further**: for every target the median trial of the
+# differentiable NCA regrows to >= 99 % with up to 80-90 % of the body removed, whichever way
+# it is removed (biped 0.9 / 0.9 / 0.9 for random / chunk / sphere, tripod 0.9 / 0.9 / 0.8,
+# multiped 0.8 / 0.9 / 0.9), and after ten rounds of sphere damage the similarity is still
+# 99.6 % (biped), 99.5 % (tripod) and 98.8 % (multiped). The NCA grows the whole body from one
+# cell, so it seems that any living remnant serves as a seed; where it does fail, at the
+# largest spheres (the tripod at 0.9: 35 % of trials regrown) and the multiped's scattered
+# random damage (50 % at 0.9), the trials still reach 91-99 %. Walking is the stricter test: with
+# the median of 5 simulated trials at >= 90 % of the original distance, counted up to the first
+# failing fraction, the limits are 0.5-0.9 (biped 0.6 / 0.9 / 0.9, tripod 0.9 / 0.6 / 0.8,
+# multiped 0.6 / 0.5 / 0.9): a body regrown to 99.x % can lose part of its gait to the
+# one or two wrong voxels, and the medians of 5 walks dip and recover (e.g. the tripod's chunk:
+# 0.86 at 0.7, 1.0 at 0.8), so these limits are rough.
+#
+# The evolved regeneration NCA, evolved for the left cut alone, does not generalise: no median
+# trial reaches 99 % at any fraction (not even 0.1; on its own left cut it reached 94.4 % of the
+# 729-cell grid, 88 % of the 343 cells here). Its similarity falls roughly linearly from 0.83-0.87
+# at 10 % removed to 0.56-0.68 at 90 %; below about 30 % removed its 10 steps make the body
+# *less* like the original than the damage left it (biped random:0.1: 0.94 damaged, 0.83
+# regrown), and it walks 15-50 % as far as the original. After ten rounds it is at 54-69 %.
+# `reading` below states the same from the table of whatever sweeps are loaded.
 
 # %%
 def reading(table: pd.DataFrame) -> str:

@@ -210,6 +210,10 @@ if further:
 # sphere on the body) and regrow it by both methods: the row gives, per target and method, the
 # largest share removed (0.1 steps, up to the first failure) at which the median of 20 trials
 # still regrows to >= 99 %, per damage kind, and the mean similarity after the repeated damage.
+# The cached sweeps agree with the paper's claim for the differentiable NCA, and go beyond it:
+# its median trial regrows to >= 99 % with 80-90 % of each body removed and stays at 98.8-99.6 %
+# after ten rounds of sphere damage; the evolved NCA (the left cut only) reaches 99 % at no
+# fraction and falls to 54-69 % after ten rounds (`fig_damage_sweeps`).
 
 # %%
 sweeps = paper.load_damage_sweeps(SCALE)
