@@ -208,10 +208,11 @@ speed
 #
 # The evolved regeneration NCA, evolved for the left cut alone, does not generalise: no median
 # trial reaches 99 % at any fraction (not even 0.1; on its own left cut it reached 94.4 % of the
-# 729-cell grid, 88 % of the 343 cells here). Its similarity falls roughly linearly from 0.83-0.87
-# at 10 % removed to 0.56-0.68 at 90 %; below about 30 % removed its 10 steps make the body
-# *less* like the original than the damage left it (biped random:0.1: 0.94 damaged, 0.83
-# regrown), and it walks 15-50 % as far as the original. After ten rounds it is at 54-69 %.
+# 729-cell grid, 88 % of the 343 cells here). Its mean similarity falls from 0.82-0.88 at 10 %
+# removed to 0.55-0.68 at 90 %; up to 20-40 % removed (by target) its 10 steps leave the body
+# *less* like the original than the damage did (biped random:0.1: 0.94 damaged, 0.83 regrown),
+# and the regrown bodies walk 5-49 % as far as the original (means per point). After ten rounds
+# it is at 54-69 %.
 # `reading` below states the same from the table of whatever sweeps are loaded.
 
 # %%
