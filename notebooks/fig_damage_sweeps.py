@@ -219,7 +219,7 @@ speed
 def reading(table: pd.DataFrame) -> str:
     out = []
     for (name, method), g in table.groupby(["target", "method"], sort=False):
-        parts = ", ".join(f"{k} {v:g}" for k, v in zip(g["kind"], g["regrown"]))
+        parts = ", ".join(f"{k} {v:g}" if v else f"{k} none" for k, v in zip(g["kind"], g["regrown"]))
         out.append(f"{name}, {method}: median trial regrows to >= 99 % up to {parts} removed; "
                    f"after the repeats {100 * g['after repeats'].iloc[0]:.1f} %")
     return "\n".join(out)

@@ -223,7 +223,8 @@ for name, s in sweeps.items():
     rep = damage_sweep.repeat_final(s["repeat"]).set_index("method")
     spec = s["summary"]["provenance"]["config"]["repeat"]
     for method, g in tab.groupby("method", sort=False):
-        text = ", ".join(f"{k} {v:g}" for k, v in zip(g["kind"], g["largest_regrown"]))
+        least = min(s["summary"]["provenance"]["config"]["fractions"])
+        text = ", ".join(f"{k} {v:g}" if v else f"{k} < {least:g}" for k, v in zip(g["kind"], g["largest_regrown"]))
         add("damage-sweep", "", f"largest share removed, median regrown >= 99 % ({method})",
             float(g["largest_regrown"].min()), text, body=name, scale="20 trials per point, 0.1 steps",
             paper_target="")
