@@ -278,6 +278,16 @@ def cases(fx: Path) -> list[Case]:
                                        ["--out", "{w}/b.txt"], ["--out", "{w}/a_file/b.npy"]],
                           files={"a_file": b"not a folder\n"})
     out += _setting_cases("grow", ["grow", str(fx / "evo_done"), "--out", "{w}/b.npy"], [["--generation", "99"]])
+    # damage sweeps: the model they read, and their settings
+    sw = ["sweep-damage", "{w}/m.pt", "--tiny", "--no-locomotion", "--quiet", "--out", "{w}/sweep"]
+    out += _file_cases(fx, "sweep-damage", sw, "m.pt", "trained/model.pt")
+    sw_ok = ["sweep-damage", str(fx / "trained" / "model.pt"), "--tiny", "--no-locomotion", "--quiet", "--out",
+             "{w}/sweep"]
+    out += _setting_cases("sweep-damage", sw_ok, [["--trials", "0"], ["--fractions", "1.5"], ["--fractions", "abc"],
+                                                  ["--repeat", "repeat:0:sphere:3"], ["--repeat", "bogus"],
+                                                  ["--threads", "0"], ["--locomotion-trials", "-1"]])
+    out += _setting_cases("regrow", rg, [["--damage", "random:1.5"], ["--damage", "sphere:0"],
+                                         ["--damage", "cut:middle:3"], ["--damage", "bogus"]])
     # campaigns: the run folders' records they read, and their settings
     for action in ("--status", "--pending"):
         out += _folder_cases(fx, "campaign", ["campaign", "fig3b", "--data", "{w}/camp", action], "camp",
