@@ -264,13 +264,12 @@ def _write_back(path: Path, files: dict) -> None:
 
 
 def run_ray(camp: Campaign, root, *, address: str, runs: list[Run] | None = None, session_generations: int = 10,
-            runs_per_network: int | None = None, progress: bool = True) -> list[RunState]:
+            runs_per_network: int | None = None, progress: bool = True) -> list[RunState | None]:
     """Every pending run on the Ray cluster at ``address``, as many at once as it has CPUs (one
     CPU and one simulator thread each). Each run goes out in sessions of ``session_generations``
     generations; after each, its files are written into this machine's run folder, so stopping
-    the driver loses at most one session per run. The driver holds each run's lock."""
-    import contextlib
-
+    the driver loses at most one session per run. The driver holds each run's lock; a run another
+    process writes is skipped (None in its place)."""
     from .backends import _import_ray
 
     if session_generations < 1:
@@ -279,16 +278,35 @@ def run_ray(camp: Campaign, root, *, address: str, runs: list[Run] | None = None
     runs = pending(camp, root, runs_per_network) if runs is None else runs
     if not runs:
         return []
-    if not ray.is_initialized():
+    owns = not ray.is_initialized()
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}  # ray.init installs its own
+    if owns:
         ray.init(address=address, log_to_driver=False,
                  runtime_env={"env_vars": {"SOFTREGEN_THREADS": "1", "OMP_NUM_THREADS": "1"}})
+    try:
+        return _run_on_ray(ray, camp, root, runs, session_generations, progress)
+    finally:
+        if owns:
+            ray.shutdown()
+        for s, h in handlers.items():
+            signal.signal(s, h)
+
+
+def _run_on_ray(ray, camp: Campaign, root, runs: list[Run], session_generations: int,
+                progress: bool) -> list[RunState | None]:
+    import contextlib
+
     remote = ray.remote(num_cpus=1)(_session)
+    skipped = set()
     with contextlib.ExitStack() as locks:
         busy = {}
         for r in runs:
             path = r.path(root)
-            path.mkdir(parents=True, exist_ok=True)
-            locks.enter_context(evolve.run_lock(path))
+            try:
+                locks.enter_context(evolve.run_lock(path))
+            except evolve.RunBusy:  # another process writes it: skipped, as run_local does
+                skipped.add(r.name)
+                continue
             busy[_submit(remote, r, path, session_generations)] = r
         while busy:
             done, _ = ray.wait(list(busy), num_returns=1)
@@ -301,7 +319,7 @@ def run_ray(camp: Campaign, root, *, address: str, runs: list[Run] | None = None
                       + (", complete" if state.complete else ""), flush=True)
             if not state.complete:
                 busy[_submit(remote, r, path, session_generations)] = r
-    return [run_state(r, root) for r in runs]
+    return [None if r.name in skipped else run_state(r, root) for r in runs]
 
 
 def _submit(remote, r: Run, path: Path, generations: int):

@@ -191,6 +191,9 @@ def test_whole_runs_on_a_ray_cluster_equal_the_local_runs(ray_cluster, tmp_path)
         b = np.load(r.path(tmp_path / "local") / "best_trajectory.npz")
         np.testing.assert_array_equal(a["pos"], b["pos"])
     assert campaign.pending(camp, half) == []
+    import signal
+
+    assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL  # Ray's handlers are gone with it
     shutil.rmtree(tmp_path / "local")
 
 
