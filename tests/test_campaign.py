@@ -146,43 +146,48 @@ def test_cli_campaign_pending_and_errors(tmp_path, capsys):
 
 @pytest.fixture(scope="module")
 def ray_cluster(tmp_path_factory):
-    """A local cluster of two CPUs started as a user would (``ray start --head``)."""
+    """A local cluster of two CPUs started as a user would (``ray start --head``), with Ray's
+    token authentication as a user sets it up: a token made on the head node, which every client
+    reads (here from a file of the test's own, not ~/.ray). Yields (address, environment of a
+    client); the drivers run in subprocesses, so that this process's Ray state (a process that has
+    met token authentication keeps expecting it) stays as the other Ray tests need it."""
     pytest.importorskip("ray", reason="Ray is not installed (pip install 'softregen[ray]')")
     ray_bin = Path(sys.executable).with_name("ray")
     port = 6391
     temp = tmp_path_factory.mktemp("ray")
-    # Ray's token authentication, as a user sets it up: a token made on the head node, which every
-    # client reads (here from a file of the test's own, not ~/.ray)
     gen = subprocess.run([str(ray_bin), "get-auth-token", "--generate"], capture_output=True, text=True,
                          timeout=120, env={**os.environ, "HOME": str(temp)})
     token = temp / ".ray" / "auth_token"
     if gen.returncode or not token.exists():
         pytest.fail(f"ray get-auth-token failed: {gen.stderr[-2000:]}")
-    saved = os.environ.get("RAY_AUTH_TOKEN_PATH")
-    os.environ["RAY_AUTH_TOKEN_PATH"] = str(token)
-    env = {**os.environ, "RAY_ENABLE_UV_RUN_RUNTIME_ENV": "0"}
+    env = {**os.environ, "RAY_AUTH_TOKEN_PATH": str(token), "RAY_ENABLE_UV_RUN_RUNTIME_ENV": "0"}
     start = subprocess.run([str(ray_bin), "start", "--head", f"--port={port}", "--num-cpus=2",
                             "--include-dashboard=false", f"--temp-dir={temp}", "--disable-usage-stats"],
                            capture_output=True, text=True, timeout=180, env=env)
     if start.returncode:
         pytest.fail(f"ray start failed: {start.stderr[-2000:]}")
-    yield f"127.0.0.1:{port}"
-    import ray
-
-    ray.shutdown()
+    yield f"127.0.0.1:{port}", env
     subprocess.run([str(ray_bin), "stop", "--force"], capture_output=True, timeout=120, env=env)
-    if saved is None:
-        os.environ.pop("RAY_AUTH_TOKEN_PATH", None)
-    else:
-        os.environ["RAY_AUTH_TOKEN_PATH"] = saved
+
+
+DRIVER = """
+import signal, sys
+from softregen import campaign
+camp = campaign.Campaign.tiny(runs_per_network=1)
+states = campaign.run_ray(camp, sys.argv[1], address=sys.argv[2], session_generations=1, progress=False)
+assert len(states) == 2 and all(s.complete for s in states), states
+assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL, "ray's SIGTERM handler left behind"
+"""
 
 
 def test_whole_runs_on_a_ray_cluster_equal_the_local_runs(ray_cluster, tmp_path):
+    address, env = ray_cluster
     camp = campaign.Campaign.tiny(runs_per_network=1)
     half = tmp_path / "ray"
     campaign.run_one(camp.runs()[0], half, stop_after=1)  # one run already under way: it resumes there
-    states = campaign.run_ray(camp, half, address=ray_cluster, session_generations=1, progress=False)
-    assert len(states) == 2 and all(s.complete for s in states)
+    driver = subprocess.run([sys.executable, "-c", DRIVER, str(half), address], capture_output=True, text=True,
+                            timeout=600, env=env)
+    assert driver.returncode == 0, driver.stderr[-3000:]
     for r in camp.runs():
         campaign.run_one(r, tmp_path / "local")
         pd.testing.assert_frame_equal(table(r.path(half)), table(r.path(tmp_path / "local")))
@@ -191,11 +196,7 @@ def test_whole_runs_on_a_ray_cluster_equal_the_local_runs(ray_cluster, tmp_path)
         b = np.load(r.path(tmp_path / "local") / "best_trajectory.npz")
         np.testing.assert_array_equal(a["pos"], b["pos"])
     assert campaign.pending(camp, half) == []
-    import signal
-
-    assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL  # Ray's handlers are gone with it
     shutil.rmtree(tmp_path / "local")
-
 
 ROOT = Path(__file__).resolve().parents[1]
 
