@@ -280,8 +280,12 @@ def _npz_bytes(**arrays) -> bytes:
 RESTART = "delete it to restart the run from generation 0, or restore it from git"
 RESTORE = "restore it from git, or start the run again in a new --out folder"
 BEST_KEYS = ("generation", "fitness", "distance", "morphology", "genome_id", "genomes")
-CHECKPOINT_KEYS = ("generation", "seed", "population", "fitness", "parents", "elite", "rows", "best_fitness",
-                   "best_distance", "best_morphology", "best_genome_id", "genomes", "elapsed_s")
+CHECKPOINT_KEYS = ("generation", "seed", "rows", "best_fitness", "best_distance", "best_morphology",
+                   "best_genome_id", "genomes", "elapsed_s")
+# A checkpoint holds the GA's state either as the fitness history, from which ga.replay rebuilds
+# it exactly (the format runs write: a 300-genome 2D LSTM population is 30 MB, its fitness over
+# 500 generations about 1 MB), or whole (the format of runs begun before it, which keep it).
+STATE_KEYS = ("population", "fitness", "parents", "elite")
 
 
 def _load_npz(path: Path, what: str = "a .npz archive", keys=(), fix: str = "") -> dict:
@@ -290,7 +294,26 @@ def _load_npz(path: Path, what: str = "a .npz archive", keys=(), fix: str = "") 
 
 def load_checkpoint_arrays(out) -> dict:
     """The arrays of a run folder's checkpoint.npz (a bad file raises files.BadFile saying what to do)."""
-    return _load_npz(Path(out) / "checkpoint.npz", "an evolution checkpoint", CHECKPOINT_KEYS, RESTART)
+    path = Path(out) / "checkpoint.npz"
+    z = _load_npz(path, "an evolution checkpoint", CHECKPOINT_KEYS, RESTART)
+    if "fitness_history" not in z and not all(k in z for k in STATE_KEYS):
+        raise files.BadFile(path, "holds neither the GA's fitness history nor its state", RESTART)
+    return z
+
+
+def checkpoint_state(z: dict, config: "EvolutionConfig") -> ga.GAState:
+    """The GA state a checkpoint's arrays ``z`` hold, replayed from its fitness history (or read
+    whole from a checkpoint of the older format)."""
+    path = "checkpoint.npz"
+    if "fitness_history" in z:
+        hist = np.asarray(z["fitness_history"], dtype=np.float64).reshape(-1, config.population)
+        state = ga.replay(config.ga_params(), config.growth_config().num_params, int(z["seed"]), hist)
+        if state.generation != int(z["generation"]):
+            raise files.BadFile(path, f"its fitness history has {state.generation} generations, "
+                                      f"its record {int(z['generation'])}", RESTART)
+        return state
+    return ga.GAState(generation=int(z["generation"]), population=z["population"], fitness=z["fitness"],
+                      parents=z["parents"], elite=z["elite"], seed=int(z["seed"]))
 
 
 @dataclass
@@ -309,6 +332,8 @@ class _Progress:
     known_diverged: np.ndarray | None = None  # (P,) their divergence flags
     known_single: np.ndarray | None = None  # (P,) the elites' single-run fitness (fitness_rescore), NaN else
     known_rescored: np.ndarray | None = None  # (P,) does an elite's fitness come from rescoring
+    fitness_history: list | None = None  # (P,) fitness told to the GA per generation; None: a run of
+    # the older checkpoint format, which keeps writing the whole state
 
 
 def _genome_id(p: _Progress, genome: np.ndarray) -> int:
@@ -323,9 +348,12 @@ def _genome_id(p: _Progress, genome: np.ndarray) -> int:
 
 def _save_checkpoint(out: Path, p: _Progress, shape, num_params: int):
     s = p.state
+    if p.fitness_history is not None:
+        state = {"fitness_history": np.asarray(p.fitness_history, dtype=np.float64).reshape(-1, len(s.population))}
+    else:
+        state = {"population": s.population, "fitness": s.fitness, "parents": s.parents, "elite": s.elite}
     data = _npz_bytes(
-        generation=np.int64(s.generation), seed=np.int64(s.seed), population=s.population,
-        fitness=s.fitness, parents=s.parents, elite=s.elite,
+        generation=np.int64(s.generation), seed=np.int64(s.seed), **state,
         rows=np.frombuffer(json.dumps(p.rows).encode(), dtype=np.uint8),
         best_fitness=np.asarray(p.best_fitness, dtype=np.float64),
         best_distance=np.asarray(p.best_distance, dtype=np.float64),
@@ -340,22 +368,22 @@ def _save_checkpoint(out: Path, p: _Progress, shape, num_params: int):
     provenance.atomic_write_bytes(out / "checkpoint.npz", data)
 
 
-def _load_checkpoint(out: Path) -> _Progress:
+def _load_checkpoint(out: Path, config: "EvolutionConfig") -> _Progress:
     z = load_checkpoint_arrays(out)
     try:
         rows = json.loads(z["rows"].tobytes().decode())
     except (ValueError, UnicodeDecodeError) as e:
         raise files.BadFile(out / "checkpoint.npz", f"its generation table does not read ({e})", RESTART) from None
-    state = ga.GAState(generation=int(z["generation"]), population=z["population"],
-                       fitness=z["fitness"], parents=z["parents"], elite=z["elite"],
-                       seed=int(z["seed"]))
+    state = checkpoint_state(z, config)
+    history = list(np.asarray(z["fitness_history"], dtype=np.float64)) if "fitness_history" in z else None
     return _Progress(state=state, rows=rows,
                      best_fitness=list(z["best_fitness"]), best_distance=list(z["best_distance"]),
                      best_morphology=list(z["best_morphology"]),
                      best_genome_id=[int(i) for i in z["best_genome_id"]],
                      genomes=list(z["genomes"]), elapsed_s=float(z["elapsed_s"]),
                      known_distance=z.get("known_distance"), known_diverged=z.get("known_diverged"),
-                     known_single=z.get("known_single"), known_rescored=z.get("known_rescored"))
+                     known_single=z.get("known_single"), known_rescored=z.get("known_rescored"),
+                     fitness_history=history)
 
 
 def _known(values, n: int, fill):
@@ -570,10 +598,11 @@ def _run_locked(config, seed, out: Path, backend, progress, stop_after, backend_
     prov.setdefault("sessions", []).append(session)
     prov["status"] = "running"
     if (out / "checkpoint.npz").exists():  # read before anything is written: a bad one changes nothing
-        p = _load_checkpoint(out)
+        p = _load_checkpoint(out, config)
     else:
         p = _Progress(state=ga.init(params, gcfg.num_params, seed), rows=[], best_fitness=[],
-                      best_distance=[], best_morphology=[], best_genome_id=[], genomes=[], elapsed_s=0.0)
+                      best_distance=[], best_morphology=[], best_genome_id=[], genomes=[], elapsed_s=0.0,
+                      fitness_history=[])
     provenance.atomic_write_json(prov_path, prov)
     start = p.state.generation
     own_backend = backend is None
@@ -645,6 +674,8 @@ def _generations(config, p: _Progress, out: Path, gcfg, params, backend, bar, st
         p.best_morphology.append(bodies[b])
         p.best_genome_id.append(_genome_id(p, genomes[b]))
         p.state = ga.tell(p.state, params, ev.fitness)
+        if p.fitness_history is not None:
+            p.fitness_history.append(np.asarray(ev.fitness, dtype=np.float64).copy())
         carried = p.state.parents[p.state.elite]  # elites' indices in the evaluated generation
         p.known_distance = np.full(len(genomes), np.nan)
         p.known_distance[p.state.elite] = ev.distance[carried]

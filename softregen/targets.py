@@ -234,7 +234,7 @@ def last_generation(run) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, bool]
     """
     from . import growth
 
-    from .evolve import load_checkpoint_arrays
+    from .evolve import checkpoint_state, load_checkpoint_arrays
     from .files import load_npz
 
     path = run.path / "final_population.npz"
@@ -246,7 +246,8 @@ def last_generation(run) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, bool]
     if not path.exists():
         raise ValueError(f"{run.path}: the run has neither final_population.npz nor checkpoint.npz")
     z = load_checkpoint_arrays(run.path)
-    elite, genomes, fitness = z["elite"].astype(bool), z["population"], z["fitness"]
+    state = checkpoint_state(z, run.config)
+    elite, genomes, fitness = state.elite.astype(bool), state.population, state.fitness
     gen = int(z["generation"]) - 1
     if gen < 0 or not elite.any():
         raise ValueError(f"{run.path}: the run has no finished generation yet")

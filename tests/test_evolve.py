@@ -458,3 +458,31 @@ def test_an_f32_run_scores_with_the_f32_engine_and_old_configs_stay_f64(tmp_path
         EvolutionConfig.paper(2, sim_precision="f16")
     with pytest.raises(ValueError, match="simulator fitness only"):
         EvolutionConfig.paper(2, fitness="stand-in", sim_precision="f32")
+
+
+def test_the_checkpoint_holds_the_fitness_history_and_older_whole_state_checkpoints_still_resume(tmp_path):
+    config = _config(network="lstm", population=10, generations=5)
+    full = evolve.run(config, 4, tmp_path / "full", progress=False)
+    evolve.run(config, 4, tmp_path / "new", progress=False, stop_after=2)
+    with np.load(tmp_path / "new" / "checkpoint.npz") as z:
+        assert "fitness_history" in z.files and "population" not in z.files
+        assert z["fitness_history"].shape == (2, 10)
+        arrays = {k: z[k] for k in z.files}
+    state = evolve.checkpoint_state(arrays, config)  # the replayed state is the run's own
+    assert state.generation == 2 and state.population.shape == (10, config.growth_config().num_params)
+    # the same stop written in the format of runs begun before the fitness history
+    evolve.run(config, 4, tmp_path / "old", progress=False, stop_after=2)
+    old = {k: v for k, v in arrays.items() if k != "fitness_history"}
+    old.update(population=state.population, fitness=state.fitness, parents=state.parents, elite=state.elite)
+    np.savez_compressed(tmp_path / "old" / "checkpoint.npz", **old)
+    for name in ("new", "old"):
+        evolve.run(config, 4, tmp_path / name, progress=False, stop_after=1)
+        if name == "old":  # a run of the older format keeps it
+            with np.load(tmp_path / name / "checkpoint.npz") as z:
+                assert "population" in z.files and "fitness_history" not in z.files
+        evolve.run(config, 4, tmp_path / name, progress=False)
+        _assert_same(_results(full), _results(tmp_path / name))
+    del arrays["fitness_history"]
+    np.savez_compressed(tmp_path / "new" / "checkpoint.npz", **arrays)
+    with pytest.raises(ValueError, match="neither the GA's fitness history nor its state"):
+        evolve.load_checkpoint_arrays(tmp_path / "new")
