@@ -81,7 +81,8 @@ def test_a_three_dimensional_body_is_refused_by_name():
 
 
 @pytest.mark.parametrize("bad", [dict(dt_frac=0.0), dict(dt_frac=1.5), dict(sim_time=0.0), dict(node_radius=0.6),
-                                 dict(solver_iterations=0), dict(friction=-1.0), dict(gravity=float("nan"))])
+                                 dict(solver_iterations=0), dict(friction=-1.0), dict(gravity=float("nan")),
+                                 dict(self_collision=1), dict(largest_piece_only="yes")])
 def test_bad_settings_are_refused(bad):
     with pytest.raises(ValueError, match="SideConfig"):
         SideConfig.side_2d(**bad)
@@ -132,16 +133,18 @@ def test_a_resting_block_sags_as_linear_elasticity_says():
     np.testing.assert_allclose(sag[~floor, 1] - sink, u[1::2][~floor], rtol=0.02)
 
 
-def test_without_actuation_the_energy_never_grows():
+def test_a_passive_body_dropped_comes_to_rest_and_its_energy_never_grows():
     m = sheet([[SOFT, BONE, SOFT], [SOFT, SOFT, SOFT], [SOFT, SOFT, SOFT], [0, 0, 0]])  # dropped from a voxel up
     world = World(build(m), SideConfig.side_2d(**QUIET))
     energy = [world.energy()]
     for _ in range(150):
-        world.step(10)
+        world.step(35)
         energy.append(world.energy())
     rise = np.diff(energy)
     assert rise.max() <= 1e-9 * energy[0]  # rounding only
     assert energy[-1] < 0.8 * energy[0]  # the landing, the bond damping and friction take energy out
+    _, vel = world.state()
+    assert world.t > 0.25 and np.abs(vel).max() < 1e-6  # at rest, voxel sizes / s
 
 
 def _edge_lengths(world, t):
@@ -176,6 +179,88 @@ def test_a_walker_walks():
     assert res.steps[0] == math.ceil(0.2 / res.dt[0] - 1e-9)
 
 
+def _signed_travel(m, t, **settings):
+    """The centre of mass's signed travel along the floor, from the settle time to ``t``."""
+    cfg = SideConfig.side_2d(sim_time=t, **settings)
+    world = World(build(m), cfg)
+    world.step(math.floor(cfg.settle_time / world.dt) + 1)
+    start = world.centre_of_mass()[0]
+    world.step(math.ceil(t / world.dt) - world.steps)
+    return world.centre_of_mass()[0] - start
+
+
+def test_an_actuated_body_in_free_fall_keeps_its_centre_of_mass_on_the_parabola():
+    """No floor: the springs, the muscles' tension and the self-contact are internal forces in
+    equal and opposite pairs, so the centre of mass falls as a point would under pymunk's
+    step (positions moved with the old velocity: y_n = y_0 - g dt^2 n (n - 1) / 2), whatever
+    the muscles do. A force applied to a wrong corner, or only once of a pair, moves it."""
+    cfg = SideConfig.side_2d(floor_enabled=False, settle_time=0.005)
+    world = World(build(walker()), cfg)
+    start = world.centre_of_mass()
+    n = math.ceil(0.04 / world.dt)  # 1.6 cycles of the muscles
+    world.step(n)
+    drift = world.centre_of_mass() - start
+    fall = -G * world.dt ** 2 * n * (n - 1) / 2
+    assert abs(drift[0]) < 1e-9 and abs(drift[1] - fall) < 1e-9 * abs(fall)
+    assert (world.spring_lengths() / world.lattice.length).min() < 0.95  # the muscles did work: the body deforms
+
+
+def test_without_floor_friction_no_body_walks():
+    """Friction 0: the floor pushes only upward, so the horizontal centre of mass stays put up to
+    rounding in the contact solver (measured: 3e-8 voxel lengths in 0.25 s for the walker)."""
+    assert abs(_signed_travel(walker(), 0.15, friction=0.0)) < 1e-6
+    assert abs(_signed_travel(walker(), 0.15)) > 0.3  # with friction it walks
+
+
+def test_a_symmetric_body_does_not_walk_and_mirror_images_walk_mirrored():
+    """Mirror images walk the same distance the other way, within 1 %, and a symmetric body
+    not at all. With pymunk's 10 solver passes of before they did not (one muscle voxel walked
+    +0.37 voxel lengths, and so did its mirror image; random bodies differed by up to 8 %)."""
+    assert abs(_signed_travel(sheet([[MUSCLE]]), 0.3)) < 1e-3
+    assert abs(_signed_travel(sheet([[MUSCLE, SOFT, MUSCLE], [BONE, 0, BONE]]), 0.15)) < 1e-3
+    for body in (walker(), sheet([[MUSCLE, 0, MUSCLE_COUNTER], [SOFT, BONE, MUSCLE], [MUSCLE_COUNTER, SOFT, SOFT]])):
+        there, back = _signed_travel(body, 0.15), _signed_travel(body[:, :, ::-1].copy(), 0.15)
+        assert abs(there) > 0.1 and abs(there + back) <= 0.01 * abs(there)
+
+
+def _centres(world):
+    pos, _ = world.state()
+    return pos[world.lattice.quads].mean(axis=1)
+
+
+@pytest.mark.parametrize("collide", [True, False])
+def test_two_unjoined_voxels_of_one_body_cannot_overlap(collide):
+    """Two voxels touching at a corner (not joined), one thrown at the other: with
+    self-collision their centres never come closer than a voxel's width (less the contact's
+    give), without it one passes through the other."""
+    cfg = SideConfig.side_2d(gravity_enabled=False, floor_enabled=False, largest_piece_only=False,
+                             self_collision=collide)
+    world = World(build(sheet([[0, SOFT], [SOFT, 0]])), cfg)
+    upper = world.lattice.quads[1]
+    for i in upper:
+        world.nodes[i].velocity = (-100.0, -70.0)  # voxel sizes / s: down and to the left, into the lower voxel
+    gap = []
+    for _ in range(60):
+        world.step(max(1, math.ceil(5e-4 / world.dt)))
+        a, b = _centres(world)
+        gap.append(np.abs(b - a).max())  # the centres' distance along the nearer-separating axis
+    if collide:
+        assert min(gap) > 0.9 and world.penetration < 0.1
+    else:
+        assert min(gap) < 0.3
+
+
+def test_the_largest_piece_walks_alone_unless_told_otherwise():
+    body = sheet([[0, 0, MUSCLE], [SOFT, MUSCLE, 0], [BONE, MUSCLE_COUNTER, 0]])  # the top right voxel: a corner only
+    cfg = SideConfig.side_2d(sim_time=0.02)
+    pruned = simulate([body], cfg.replace(record_every=50), workers=1)
+    assert pruned.voxels[0] == 4
+    assert sorted(pruned.trajectory[0]["cell_type"]) == sorted([SOFT, MUSCLE, BONE, MUSCLE_COUNTER])
+    assert simulate([body], cfg.replace(largest_piece_only=False), workers=1).voxels[0] == 5
+    tie = sheet([[MUSCLE, 0], [0, BONE]])  # two lone voxels: the first in raster order (row 0, on the floor) stays
+    assert simulate_one(tie, cfg.replace(record_every=50))["trajectory"]["cell_type"].tolist() == [BONE]
+
+
 # --- promises -------------------------------------------------------------------------------------
 
 def test_the_same_body_gives_the_same_distance_whatever_the_batch_and_workers():
@@ -189,7 +274,7 @@ def test_the_same_body_gives_the_same_distance_whatever_the_batch_and_workers():
 
 def test_empty_lone_and_disconnected_bodies_give_results():
     bodies = [np.zeros((1, 3, 3), np.uint8), sheet([[MUSCLE]]), sheet([[MUSCLE, 0, MUSCLE_COUNTER], [SOFT, 0, BONE]])]
-    res = simulate(bodies, SideConfig.side_2d(sim_time=0.08), workers=1)
+    res = simulate(bodies, SideConfig.side_2d(sim_time=0.08, largest_piece_only=False), workers=1)
     assert res.steps[0] == 0 and res.distance[0] == 0 and res.fitness[0] == 0 and res.voxels[0] == 0
     assert (res.steps[1:] > 0).all() and np.isfinite(res.distance).all() and not res.diverged.any()
     assert list(res.voxels) == [0, 1, 4]

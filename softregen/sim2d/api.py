@@ -14,7 +14,7 @@ from concurrent.futures.process import BrokenProcessPool
 
 import numpy as np
 
-from ..morphology import validate_batch
+from ..morphology import largest_component, validate_batch
 from ..sim.api import SettingError, SimResult
 from .config import SideConfig
 from .lattice import build, side_grid
@@ -25,7 +25,11 @@ _POOL: dict = {"workers": 0, "pool": None}
 
 def simulate_one(m, config: SideConfig) -> dict:
     """One body from rest to ``config.sim_time``: distance, divergence, steps, and the trajectory
-    if ``config.record_every``. An empty body takes no steps and travels 0."""
+    if ``config.record_every``. An empty body takes no steps and travels 0. With
+    ``config.largest_piece_only`` the body is its largest face-joined piece
+    (``morphology.largest_component``: ties go to the first in raster order)."""
+    if config.largest_piece_only:
+        m = largest_component(m)
     lattice = build(m, voxel_size=config.voxel_size, voxel_mass=config.voxel_mass, bond_damping=config.bond_damping)
     out = {"distance": 0.0, "diverged": False, "voxels": lattice.n_voxels, "dt": 0.0, "steps": 0, "trajectory": None}
     if config.record_every:

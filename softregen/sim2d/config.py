@@ -27,6 +27,8 @@ class SideConfig:
     floor_enabled: bool = True  # the floor y = 0, with friction
     friction: float = 1.0  # Coulomb coefficient at the floor (the paper's static 1.0; pymunk has one)
     node_radius: float = 0.05  # voxel sizes: the circle at each corner mass that touches the floor
+    self_collision: bool = True  # a corner mass inside a voxel it is no corner of is pushed out (world.self_contact)
+    largest_piece_only: bool = True  # walk the largest face-joined piece only; voxels joined to it at most by a corner are removed
 
     # --- actuation (the paper's thermal muscles) -----------------------------------------------
     actuation_enabled: bool = True  # muscles change rest size once t >= settle_time
@@ -40,7 +42,7 @@ class SideConfig:
 
     # --- time step and numerics ----------------------------------------------------------------
     dt_frac: float = 0.5  # fraction of 2 / omega_max, the bound on the stable step of the lattice
-    solver_iterations: int = 10  # pymunk's contact and damping solver passes per step
+    solver_iterations: int = 20  # pymunk's contact and damping solver passes per step (10 breaks mirror symmetry)
     divergence_strain: float = 100.0  # a spring stretched this many rest lengths marks the robot diverged
     record_every: int = 0  # record corner positions every N steps (0: no trajectory)
 
@@ -77,6 +79,9 @@ class SideConfig:
         if isinstance(self.solver_iterations, bool) or not isinstance(self.solver_iterations, int) \
                 or self.solver_iterations < 1:
             raise ValueError(f"SideConfig.solver_iterations must be an int >= 1, got {self.solver_iterations!r}")
+        for name in ("gravity_enabled", "floor_enabled", "actuation_enabled", "self_collision", "largest_piece_only"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"SideConfig.{name} must be True or False, got {getattr(self, name)!r}")
         if self.record_every < 0 or self.divergence_strain <= 1:
             raise ValueError("SideConfig: record_every must be >= 0 and divergence_strain > 1")
 

@@ -4,9 +4,19 @@ pymunk (Chipmunk2D) integrates the corner masses (semi-implicit Euler), applies 
 (``DampedSpring``: the spring force explicitly, its damping as an exact exponential decay of
 the relative velocity, so damping never destabilises the step) and resolves floor contact
 as an inelastic constraint with Coulomb friction. The corners carry no rotation (infinite
-moment): they are points, with a small circle each to touch the floor. A body's shapes never
-collide with each other (no self-collision), and every body has a space of its own, so bodies
-never interact and a body's result does not depend on what else is simulated.
+moment): they are points, with a small circle each to touch the floor. Every body has a space
+of its own, so bodies never interact and a body's result does not depend on what else is
+simulated.
+
+Self-collision (``SideConfig.self_collision``): the corner circles never collide with each
+other; instead, at the start of every step, a corner mass found inside a voxel it is not a
+corner of (two voxels joined at a corner only, or a body folding onto itself) is pushed out
+through the voxel's nearest edge by a damped penalty spring, ``self_contact``: force k d
+along the edge's outward normal (d: the depth) less c times the closing speed, on the corner,
+and the opposite force on the edge's two ends, shared as the corner's projection splits the
+edge, so the body's momentum is kept. k is the stiffness of one spring of the body's softest
+voxel, c that spring's damping, so the contact is no stiffer than the lattice and the step
+stays stable.
 """
 
 from __future__ import annotations
@@ -24,6 +34,7 @@ from .lattice import Lattice
 FLOOR_HALF_LENGTH = 1e6  # voxel sizes: the floor is a segment far longer than any run
 CHECK_EVERY = 256  # steps between checks for divergence
 SLOP = 1e-3  # voxel sizes of floor penetration the contact solver leaves alone
+VOXEL_CONTACT = 1.0  # self-contact stiffness, in springs of the body's softest voxel
 
 
 def actuation(t: float, config: SideConfig) -> float:
@@ -40,21 +51,75 @@ def scales(temperature: float, lattice: Lattice, config: SideConfig) -> np.ndarr
 
 @njit(cache=True)
 def _tension_forces(position, a, b, tension, contraction, force):
-    """``force[i]``: the sum over muscle springs at corner i of k r (1 - s), along the spring
-    towards its other end. ``position`` is pymunk's flat (x, y) list, corners in order."""
-    force[:] = 0.0
+    """Adds to ``force[i]`` the sum over muscle springs at corner i of k r (1 - s), along the
+    spring towards its other end. ``position``: (corners, 2)."""
     for s in range(len(a)):
         pull = 0.0
         for g in range(len(contraction)):
             pull += tension[s, g] * contraction[g]
         i, j = a[s], b[s]
-        dx = position[2 * j] - position[2 * i]
-        dy = position[2 * j + 1] - position[2 * i + 1]
+        dx = position[j, 0] - position[i, 0]
+        dy = position[j, 1] - position[i, 1]
         pull /= np.sqrt(dx * dx + dy * dy)
         force[i, 0] += pull * dx
         force[i, 1] += pull * dy
         force[j, 0] -= pull * dx
         force[j, 1] -= pull * dy
+
+
+@njit(cache=True)
+def self_contact(position, velocity, quads, stiffness, damping, force):
+    """Adds to ``force`` the penalty forces that push every corner out of each voxel it is
+    inside but no corner of (see the module's doc); returns the deepest penetration, in voxel
+    sizes. ``position``, ``velocity``: (corners, 2); ``quads``: (voxels, 4) counter-clockwise."""
+    deepest = 0.0
+    n_vox = quads.shape[0]
+    lo = np.empty((n_vox, 2))
+    hi = np.empty((n_vox, 2))
+    for v in range(n_vox):
+        for d in range(2):
+            lo[v, d] = min(position[quads[v, 0], d], position[quads[v, 1], d], position[quads[v, 2], d],
+                           position[quads[v, 3], d])
+            hi[v, d] = max(position[quads[v, 0], d], position[quads[v, 1], d], position[quads[v, 2], d],
+                           position[quads[v, 3], d])
+    for p in range(position.shape[0]):
+        px, py = position[p, 0], position[p, 1]
+        for v in range(n_vox):
+            if px <= lo[v, 0] or px >= hi[v, 0] or py <= lo[v, 1] or py >= hi[v, 1]:
+                continue
+            if quads[v, 0] == p or quads[v, 1] == p or quads[v, 2] == p or quads[v, 3] == p:
+                continue
+            depth, edge = np.inf, -1
+            for e in range(4):  # inside: on the left of every edge; the depth: the distance to the nearest
+                i, j = quads[v, e], quads[v, (e + 1) % 4]
+                ex, ey = position[j, 0] - position[i, 0], position[j, 1] - position[i, 1]
+                length = np.sqrt(ex * ex + ey * ey)
+                d = (ex * (py - position[i, 1]) - ey * (px - position[i, 0])) / length
+                if d <= 0.0:
+                    edge = -2
+                    break
+                if d < depth:
+                    depth, edge = d, e
+            if edge < 0:
+                continue
+            i, j = quads[v, edge], quads[v, (edge + 1) % 4]
+            ex, ey = position[j, 0] - position[i, 0], position[j, 1] - position[i, 1]
+            length2 = ex * ex + ey * ey
+            u = ((px - position[i, 0]) * ex + (py - position[i, 1]) * ey) / length2
+            u = min(max(u, 0.0), 1.0)
+            length = np.sqrt(length2)
+            nx, ny = ey / length, -ex / length  # outward: the right of a counter-clockwise edge
+            closing = ((velocity[p, 0] - (1 - u) * velocity[i, 0] - u * velocity[j, 0]) * nx
+                       + (velocity[p, 1] - (1 - u) * velocity[i, 1] - u * velocity[j, 1]) * ny)
+            push = stiffness * depth - damping * closing
+            force[p, 0] += push * nx
+            force[p, 1] += push * ny
+            force[i, 0] -= (1 - u) * push * nx
+            force[i, 1] -= (1 - u) * push * ny
+            force[j, 0] -= u * push * nx
+            force[j, 1] -= u * push * ny
+            deepest = max(deepest, depth)
+    return deepest
 
 
 class World:
@@ -94,33 +159,47 @@ class World:
         self._n_muscle, self._tension = len(muscle), np.ascontiguousarray(self._tension[muscle])
         self._a, self._b = lattice.a[muscle].copy(), lattice.b[muscle].copy()
         self._cte = [float(c) for c in lattice.cte[1:]]
+        self._collide = bool(config.self_collision and lattice.n_voxels > 1)
+        # the contact spring: one spring of the body's softest voxel (lattice: the same stiffness per voxel spring)
+        voxel_k = lattice.stiffness.min() if len(lattice.stiffness) else 0.0
+        self._contact_k = float(VOXEL_CONTACT * voxel_k)
+        self._contact_c = float(config.bond_damping * 2.0 * math.sqrt(self._contact_k / 8.0))
+        self.penetration = 0.0  # the deepest self-penetration seen at a step's start, voxel sizes
         self._force = np.zeros((len(self.nodes) + 1, 2))  # the static body comes last in pymunk's order
         self._force_buffer = batch.Buffer()
         self._force_buffer.set_float_buf(self._force)
         self._buffer = batch.Buffer()
 
     # --- stepping ------------------------------------------------------------------------------
-    def _actuate(self):
-        """The muscles' tension at this step's start, as forces on their corners."""
-        if not self._n_muscle:
-            return
-        temperature = actuation(self.t, self.config)
-        lo, hi = self.config.min_scale, self.config.max_scale
-        contraction = [1.0 - min(max(1.0 + c * temperature, lo), hi) for c in self._cte]
-        if not any(contraction):
+    def _internal_forces(self):
+        """The muscles' tension and the self-contact at this step's start, as forces on the corners."""
+        contraction = None
+        if self._n_muscle:
+            temperature = actuation(self.t, self.config)
+            lo, hi = self.config.min_scale, self.config.max_scale
+            contraction = [1.0 - min(max(1.0 + c * temperature, lo), hi) for c in self._cte]
+            if not any(contraction):
+                contraction = None
+        if contraction is None and not self._collide:
             return
         buf = self._buffer
         buf.clear()
-        batch.get_space_bodies(self.space, batch.BodyFields.POSITION, buf)
-        _tension_forces(np.frombuffer(buf.float_buf(), dtype=np.float64), self._a, self._b, self._tension,
-                        np.array(contraction), self._force)
+        batch.get_space_bodies(self.space, batch.BodyFields.POSITION | batch.BodyFields.VELOCITY, buf)
+        data = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, 4)[: len(self.nodes)]  # the static body last
+        pos, vel = data[:, :2], data[:, 2:]
+        self._force[:] = 0.0
+        if contraction is not None:
+            _tension_forces(pos, self._a, self._b, self._tension, np.array(contraction), self._force)
+        if self._collide:
+            depth = self_contact(pos, vel, self.lattice.quads, self._contact_k, self._contact_c, self._force)
+            self.penetration = max(self.penetration, depth)
         batch.set_space_bodies(self.space, batch.BodyFields.FORCE, self._force_buffer)
 
     def step(self, n: int = 1):
-        """Take ``n`` steps, the muscles' tension taken at the start of each."""
+        """Take ``n`` steps, the muscles' tension and the self-contact taken at the start of each."""
         space, dt = self.space, self.dt
         for _ in range(n):
-            self._actuate()
+            self._internal_forces()
             space.step(dt)
             self.steps += 1
             self.t = self.steps * dt

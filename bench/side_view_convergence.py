@@ -1,0 +1,143 @@
+"""Does a side-view walker's distance depend on the time step? The convergence study of issue 27.
+
+    python bench/side_view_convergence.py [--random 200] [--seed 0] [--init-scales 0.1 1.0]
+                                          [--dt-fracs 0.5 0.25 0.125 0.0625] [--no-before | --before-reference]
+                                          [--csv runs/side_view_convergence.csv]
+
+Bodies: the best body of every cached side-view evolution run (``data/evolution/side*_2d_*/
+best.vxa``) and ``--random`` non-empty random 7x7 bodies (the feed-forward growth NCA with
+weights N(0, 1) times each of ``--init-scales`` in turn: 0.1 is the GA's first generation,
+1.0 gives fuller, more varied bodies). Each body is simulated by ``sim2d.simulate_one`` at
+``SideConfig.side_2d(dt_frac=f)`` for every f of ``--dt-fracs`` (default today's 0.5 and its
+half, quarter and eighth); the smallest is the reference. To save time, a body is simulated at the reference only if it
+travels more than ``--screen`` (1.5) voxel lengths at one of the larger steps: the others are
+counted as not travelling (a body that travels more than 2 at the reference and less than 1.5 at
+every other step is more than 25 % off at each, so the screen can only raise the share by leaving
+out such bodies; ``--screen 0`` simulates every body at the reference). Unless ``--no-before``, each body is
+also simulated in the world as it was before issue 27 (``BEFORE``: 10 solver iterations, no
+self-collision, loose voxels kept) at the first fraction, the cost baseline, and with
+``--before-reference`` at the last one too (8 times the cost), for that world's own share.
+
+Printed, for every setting: the share of the bodies that travel more than ``--min-travel``
+voxel lengths at the reference whose distance is within ``--tol`` (10 %) of that reference
+(the world before issue 27 against its own reference), the median relative error, and the
+mean wall time per body with its ratio to the before-world at today's step. The settings are
+timed alternately, body by body, in one process: the ratios hold on a loaded machine, the
+absolute times do not (the load average is printed). ``--csv`` keeps every distance and time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+BEFORE = dict(solver_iterations=10, self_collision=False, largest_piece_only=False)  # the world of issue 15
+
+
+def bodies_of_runs(root: Path) -> list[tuple[str, np.ndarray]]:
+    from softregen import morphology
+
+    return [(p.parent.name, morphology.load(p)) for p in sorted(root.glob("side*_2d_*/best.vxa"))]
+
+
+def random_bodies(n: int, scales, seed: int) -> list[tuple[str, np.ndarray]]:
+    """``n`` non-empty random 7x7 bodies, the init scales taken in turn."""
+    from softregen import growth
+
+    cfg = growth.GrowthConfig.paper(2, "ff")
+    rng = np.random.default_rng(seed)
+    out: list = []
+    while len(out) < n:
+        for s in scales:
+            grown = growth.grow(growth.random_genomes(64, cfg, rng, scale=s), cfg).morphology
+            out += [(f"random_{len(out) + k}_x{s}", b) for k, b in enumerate(b for b in grown if b.any())]
+    return out[:n]
+
+
+def share_within(distance: np.ndarray, reference: np.ndarray, tol: float, min_travel: float) -> tuple[float, float, int]:
+    """Share of the bodies travelling more than ``min_travel`` (at the reference) within ``tol``
+    of the reference, the median relative error among them, and how many they are."""
+    moving = reference > min_travel
+    if not moving.any():
+        return float("nan"), float("nan"), 0
+    err = np.abs(distance[moving] - reference[moving]) / reference[moving]
+    return float((err <= tol).mean()), float(np.median(err)), int(moving.sum())
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--random", type=int, default=200)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--init-scales", type=float, nargs="+", default=[0.1, 1.0])
+    p.add_argument("--dt-fracs", type=float, nargs="+", default=[0.5, 0.25, 0.125, 0.0625])
+    p.add_argument("--tol", type=float, default=0.10)
+    p.add_argument("--min-travel", type=float, default=2.0)
+    p.add_argument("--screen", type=float, default=1.5)
+    p.add_argument("--no-before", action="store_true", help="skip the world before issue 27")
+    p.add_argument("--before-reference", action="store_true", help="the world before issue 27 at the last fraction too")
+    p.add_argument("--runs", type=Path, default=None, help="evolution folder (default: the data dir's)")
+    p.add_argument("--csv", type=Path, default=None)
+    args = p.parse_args(argv)
+    if args.random < 0 or len(args.dt_fracs) < 2:
+        p.error("--random must be >= 0 and --dt-fracs needs at least two fractions")
+
+    import pandas as pd
+
+    from softregen import paper
+    from softregen.sim2d import SideConfig, simulate_one
+
+    fracs = sorted(args.dt_fracs, reverse=True)
+    settings = {f"dt_frac {f:g}": SideConfig.side_2d(dt_frac=f) for f in fracs}
+    if not args.no_before:
+        before = (fracs[0], fracs[-1]) if args.before_reference else (fracs[0],)
+        settings.update({f"before, dt_frac {f:g}": SideConfig.side_2d(dt_frac=f, **BEFORE) for f in before})
+    bodies = bodies_of_runs(args.runs or paper.data_dir() / "evolution") + random_bodies(args.random, args.init_scales, args.seed)
+    print(f"{len(bodies)} bodies ({len(bodies) - args.random} best of the cached runs, {args.random} random); "
+          f"settings: {', '.join(settings)}; load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs", flush=True)
+    simulate_one(bodies[0][1], SideConfig.side_2d(sim_time=0.01))  # compile the kernels before timing
+    reference, rows = f"dt_frac {fracs[-1]:g}", []
+    for k, (name, body) in enumerate(bodies):
+        row = {"body": name, "voxels": int(np.count_nonzero(body))}
+        for label, cfg in settings.items():
+            if label == reference and max(row[f"dt_frac {f:g}"] for f in fracs[:-1]) <= args.screen:
+                row.update({label: 0.0, f"{label} s": np.nan, f"{label} diverged": False})
+                continue
+            t0 = time.perf_counter()
+            out = simulate_one(body, cfg)
+            row[label] = out["distance"]
+            row[f"{label} s"] = time.perf_counter() - t0
+            row[f"{label} diverged"] = out["diverged"]
+        rows.append(row)
+        if (k + 1) % 20 == 0 or k + 1 == len(bodies):
+            print(f"  {k + 1} of {len(bodies)} bodies, load average {os.getloadavg()[0]:.2f}", flush=True)
+            if args.csv:
+                args.csv.parent.mkdir(parents=True, exist_ok=True)
+                pd.DataFrame(rows).to_csv(args.csv, index=False)
+    table = pd.DataFrame(rows)
+    base_time = table[f"before, dt_frac {fracs[0]:g} s"].mean() if not args.no_before else table[f"dt_frac {fracs[0]:g} s"].mean()
+    report = []
+    for label in settings:
+        ref = f"before, dt_frac {fracs[-1]:g}" if label.startswith("before") else f"dt_frac {fracs[-1]:g}"
+        if ref not in table:
+            ref = f"dt_frac {fracs[-1]:g}"  # the world before, against the new world's reference
+        share, median, n = share_within(table[label].to_numpy(), table[ref].to_numpy(), args.tol, args.min_travel)
+        report.append({"setting": label, "reference": ref, f"bodies > {args.min_travel:g}": n,
+                       "screened out": int(table[f"{label} s"].isna().sum()),
+                       f"share within {args.tol:.0%}": share, "median rel. error": median,
+                       "diverged": int(table[f"{label} diverged"].sum()), "s per body": table[f"{label} s"].mean(),
+                       "x cost of before@today": table[f"{label} s"].mean() / base_time})
+        for part, rows_of in (("best of runs", ~table["body"].str.startswith("random_")),):
+            if rows_of.any():
+                sub = table[rows_of]
+                report[-1][f"share, {part}"] = share_within(sub[label].to_numpy(), sub[ref].to_numpy(), args.tol,
+                                                            args.min_travel)[0]
+    print(pd.DataFrame(report).to_string(index=False, float_format=lambda v: f"{v:.3g}"))
+    print(f"load average at the end {os.getloadavg()[0]:.2f} (the machine is shared: only the ratios hold)")
+
+
+if __name__ == "__main__":
+    main()
