@@ -13,7 +13,7 @@ LIB := $(wildcard softregen/*.py softregen/*/*.py)
 
 # The side-view figure (beyond the paper) is built once its runs are cached (make -f data.mk
 # side-view); until then only the tests run it, at SCALE=tiny.
-SIDE_VIEW_CACHED := $(wildcard data/evolution/side_2d_*/generations.csv)
+SIDE_VIEW_CACHED := $(wildcard data/evolution/sidev2_2d_*/generations.csv)
 FIG_NOTEBOOKS := $(sort $(filter-out $(if $(SIDE_VIEW_CACHED),,notebooks/fig_side_view_2d.py),$(wildcard notebooks/fig*.py)))
 TABLE_NOTEBOOKS := $(sort $(wildcard notebooks/table*.py))
 nb_out = $(patsubst notebooks/%.py,build/notebooks/%.ipynb,$(1))
@@ -72,8 +72,8 @@ build/notebooks/fig_regeneration.ipynb: $(wildcard data/regen/*/eval.json data/r
 build/notebooks/table_similarity.ipynb: $(wildcard data/regen/*/eval.json) $(TARGETS_JSON)
 build/notebooks/table_locomotion_recovery.ipynb: $(wildcard data/regen/*/eval.json) $(TARGETS_JSON)
 build/notebooks/fig_sim_fidelity.ipynb: $(wildcard data/sim_fidelity/*.json)
-build/notebooks/fig_side_view_2d.ipynb: $(wildcard data/evolution/side_2d_*/generations.csv data/evolution/side_2d_*/best_genome.npz \
-  data/regen_evolved/side_*/locomotion.json data/regen_evolved/side_*/result.npz)
+build/notebooks/fig_side_view_2d.ipynb: $(wildcard data/evolution/sidev2_2d_*/generations.csv data/evolution/sidev2_2d_*/best_genome.npz \
+  data/regen_evolved/sidev2_*/locomotion.json data/regen_evolved/sidev2_*/result.npz)
 build/notebooks/fig_animations.ipynb: $(wildcard data/evolution/2d_ff_p300_g500_s0/best_trajectory.npz \
   data/evolution/3d_ff_p100_g300_s0/best_trajectory.npz data/regen/*/model.pt data/regen/*/config.json)
 

@@ -194,33 +194,38 @@ paper-regen-evolve: $(addsuffix /locomotion.json,$(REGEN_EVO_PAPER))
 paper-regen: $(addprefix $(REGEN)/,$(addsuffix /eval.json,$(PAPER_TARGETS)))
 paper-pipeline: paper-regen-evolve paper-regen
 
-# --- the side-view world (issue 15; notebook fig_side_view_2d) ---------------------------------
+# --- the side-view world (issues 15 and 27; notebook fig_side_view_2d) --------------------------
 # 2D growth NCAs evolved to walk standing in a vertical plane (softregen.sim2d, `evolve --world
 # side`), feed forward and LSTM, SIDE_SEEDS seeds each, at SIDE_POPULATION x SIDE_GENERATIONS
-# (the paper's 2D scale is 300 x 500; data/MANIFEST.md gives what the cached runs got). Every
-# body is simulated once and the top 20 % again at half the step, scored by the smaller
-# distance: a first run without it was won by a hopping block travelling by the integrator's
-# error (30.7 voxel lengths at dt_frac 0.5, 8.7 at 0.25, 0.6 at 0.0625; softregen.backends
-# SIDE_ENSEMBLE_RATIO). Then the
-# best feed-forward walker of seed 0, cut on the left, is regrown by an evolved regeneration
-# NCA (regen-evolve on the 7x7 sheet, population 1000 as the paper's) and walked from the side.
-# Folder names encode the run: side_2d_<network>_p<population>_g<generations>_s<seed>.
+# (the paper's 2D scale is 300 x 500; data/MANIFEST.md gives what the cached runs got), in the
+# world of issue 27: self-collision, the largest piece only, and the step chosen by
+# bench/side_view_convergence.py (SideConfig.dt_frac). Every body is simulated once and the
+# top 20 % again at half the step, scored by the smaller distance (softregen.backends
+# SIDE_ENSEMBLE_RATIO: a first run without it, in the world of issue 15, was won by a hopping
+# block travelling by the integrator's error). Then the best feed-forward walker of seed 0, cut
+# on the left, is regrown by an evolved regeneration NCA (regen-evolve on the 7x7 sheet,
+# population 1000 as the paper's) and walked from the side.
+# Folder names encode the run: sidev2_2d_<network>_p<population>_g<generations>_s<seed> (the
+# runs of issue 15, side_2d_*, were made in the world before issue 27 and are kept as they were).
+# `make -f data.mk side-view-evolution` runs them one after another (seed 0 ff, seed 0 LSTM,
+# seed 1 ff, ...), each resumed from its checkpoint.npz if it was stopped (SIGTERM stops a run
+# cleanly at the end of a generation), and skips the finished ones.
 SIDE_POPULATION ?= 30
-SIDE_GENERATIONS ?= 40
-SIDE_SEEDS ?= 0 1
+SIDE_GENERATIONS ?= 30
+SIDE_SEEDS ?= 0 1 2 3 4
 SIDE_REGEN_GENERATIONS ?= 300
-SIDE_RUNS := $(foreach s,$(SIDE_SEEDS),$(foreach n,ff lstm,$(EVO)/side_2d_$(n)_p$(SIDE_POPULATION)_g$(SIDE_GENERATIONS)_s$(s)))
-SIDE_REGEN := $(REGEN_EVO)/side_2d_ff_p$(SIDE_POPULATION)_g$(SIDE_GENERATIONS)_s0_ff
+SIDE_RUNS := $(foreach s,$(SIDE_SEEDS),$(foreach n,ff lstm,$(EVO)/sidev2_2d_$(n)_p$(SIDE_POPULATION)_g$(SIDE_GENERATIONS)_s$(s)))
+SIDE_REGEN := $(REGEN_EVO)/sidev2_2d_ff_p$(SIDE_POPULATION)_g$(SIDE_GENERATIONS)_s0_ff
 .PHONY: side-view side-view-evolution
 side-view: side-view-evolution $(SIDE_REGEN)/locomotion.json
 side-view-evolution: $(addsuffix /best.vxa,$(SIDE_RUNS))
 
-$(EVO)/side_%/best.vxa:
+$(EVO)/sidev2_%/best.vxa:
 	$(SOFTREGEN) evolve --quiet --dim 2 --world side --network $(word 2,$(subst _, ,$*)) \
 	  --population $(call evo_field,$*,p) --generations $(call evo_field,$*,g) --seed $(call evo_field,$*,s) \
 	  --fitness-ensemble 2 --fitness-reduce min --fitness-rescore 0.2 --out $(@D)
 	$(SOFTREGEN) grow $(@D) --out $@
 
-$(REGEN_EVO)/side_%_ff/locomotion.json: $(EVO)/side_%/best.vxa
-	$(SOFTREGEN) regen-evolve $< --grown-by $(EVO)/side_$*/best_genome.npz --network ff --population 1000 \
+$(REGEN_EVO)/sidev2_%_ff/locomotion.json: $(EVO)/sidev2_%/best.vxa
+	$(SOFTREGEN) regen-evolve $< --grown-by $(EVO)/sidev2_$*/best_genome.npz --network ff --population 1000 \
 	  --generations $(SIDE_REGEN_GENERATIONS) --damage left --seed 0 --world side --quiet --locomotion --out $(@D)

@@ -22,10 +22,16 @@
 # (c) one walker regrowing after the left cut (an evolved regeneration NCA, `regen-evolve
 # --world side`), with the distances walked by the original, damaged and regrown body.
 #
-# At `SCALE=cached` the runs are read from `data/evolution/side_2d_*` and
-# `data/regen_evolved/side_*` (`make -f data.mk side-view`; `data/MANIFEST.md` gives their
-# scale, far below the paper's 2D settings of 300 x 500). At `SCALE=tiny` toy runs with a very
-# short simulated time are made in a scratch folder.
+# The world is that of issue 27: bodies stay solid (a corner of one voxel is pushed out of any
+# voxel it is no corner of), only a body's largest face-joined piece walks (voxels joined to it
+# by a corner only, or not at all, are removed before the run: `SideConfig.largest_piece_only`),
+# and the step is the one `bench/side_view_convergence.py` found to converge.
+#
+# At `SCALE=cached` the runs are read from `data/evolution/sidev2_2d_*` and
+# `data/regen_evolved/sidev2_*` (`make -f data.mk side-view`; `data/MANIFEST.md` gives their
+# scale, far below the paper's 2D settings of 300 x 500; the `side_2d_*` runs of issue 15, made
+# in the world before, are not shown). Unfinished runs are shown only while none is finished.
+# At `SCALE=tiny` toy runs with a very short simulated time are made in a scratch folder.
 
 # %% tags=["parameters"]
 from softregen import paper
@@ -66,11 +72,10 @@ paper.fitness_figure(runs, NETWORKS, COLOURS, "fig_side_view_2d_fitness", title=
 # Each run's best-ever body (grown by its best genome), simulated again with its corners
 # recorded: four moments after the settle time, and a GIF of the whole run
 # (`figures/side_view/<run>.gif`, the same as `softregen simulate BODY --world side --gif`).
-# The table gives each walker's evolved fitness beside the distance of this new run, which
-# the deterministic simulator repeats, and the distance at a half, a quarter and an eighth of
-# the step: a walker keeps it, while a body that travels by the integrator's error does not
-# (the runs select on the smaller of the full and the half step for their top 20 %, data.mk,
-# which does not catch every such body).
+# The table gives each walker's evolved fitness beside its distance at the step dt it evolved
+# with (the deterministic simulator repeats it), and at dt/2, dt/4 and dt/8: a walker keeps
+# it, while a body that travels by the integrator's error does not (the runs select on the
+# smaller of the distances at dt and dt/2 for their top 20 %, data.mk).
 
 # %%
 def side_config(run, **more):
@@ -92,11 +97,10 @@ for r in runs:
     if res.voxels[0]:
         render.side_view_gif(gif, res.trajectory[0], settle_time=cfg.settle_time, title=r.name,
                              max_frames=8 if SCALE == "tiny" else 80)
-    half, quarter, eighth = (float(sim2d.simulate([body], side_config(r, dt_frac=cfg.dt_frac * f), workers=1).distance[0])
-                             for f in (0.5, 0.25, 0.125))
+    finer = {f"at dt/{int(1 / f)}": float(sim2d.simulate([body], side_config(r, dt_frac=cfg.dt_frac * f), workers=1).distance[0])
+             for f in (0.5, 0.25, 0.125)}
     rows.append({"run": r.name, "network": NETWORKS[r.config.network], "seed": r.seed, "voxels": int(res.voxels[0]),
-                 "evolved fitness": r.best_fitness, "distance, run again": float(res.distance[0]),
-                 "at half the step": half, "at a quarter": quarter, "at an eighth": eighth,
+                 "evolved fitness": r.best_fitness, "at dt": float(res.distance[0]), **finer,
                  "gif": f"side_view/{gif.name}" if res.voxels[0] else ""})
 walkers_table = pd.DataFrame(rows)
 paper.save_table(walkers_table, "table_side_view_walkers")
@@ -122,7 +126,7 @@ fig.legend(handles=render.legend_handles(), loc="lower center", ncol=4, fontsize
 fig.suptitle("(b) the best walker of each run, seen from the side", fontsize=10)
 fig.tight_layout()
 paper.save_figure(fig, "fig_side_view_2d_walkers")
-best = max(walkers, key=lambda n: walkers_table.set_index("run").loc[n, "distance, run again"])
+best = max(walkers, key=lambda n: walkers_table.set_index("run").loc[n, "at dt"])
 if (gif_dir / f"{best}.gif").exists():
     display(Image(filename=str(gif_dir / f"{best}.gif")))
 

@@ -400,7 +400,7 @@ class EvolutionRun:
 def _evolution_rebuild(path: Path) -> str:
     """The data.mk command that makes (or resumes) an evolution run folder: the side-view
     runs end in their best body, the paper's in its best robot's trajectory."""
-    last = "best.vxa" if Path(path).name.startswith("side_") else "best_trajectory.npz"
+    last = "best.vxa" if Path(path).name.startswith("side") else "best_trajectory.npz"
     return f"make -f data.mk {path}/{last}"
 
 
@@ -678,12 +678,14 @@ def load_evolved_regen(scale_name: str | None = None, *, locomotion: bool = True
 
 # --- the side-view world (softregen.sim2d; notebook fig_side_view_2d) -----------------------------
 
-SIDE_RUNS = "side_2d_"  # data/evolution/side_2d_<network>_p<population>_g<generations>_s<seed>
-SIDE_REGEN = "side_"  # data/regen_evolved/<side-view evolution run>_<network>
+# data/evolution/sidev2_2d_<network>_p<population>_g<generations>_s<seed>: the runs in the world of
+# issue 27 (the side_2d_* runs of issue 15, in the world before it, are not read)
+SIDE_RUNS = "sidev2_2d_"
+SIDE_REGEN = "sidev2_"  # data/regen_evolved/<side-view evolution run>_<network>
 
 
 def load_side_view(scale_name: str | None = None, **toy) -> list[EvolutionRun]:
-    """The side-view evolution runs: ``data/evolution/side_2d_*`` at SCALE=cached (only the
+    """The side-view evolution runs: ``data/evolution/sidev2_2d_*`` at SCALE=cached (only the
     finished ones when any is finished), or at SCALE=tiny the toy runs of
     ``toy_evolution_runs(world="side", **toy)``."""
     scale_name = scale_name or scale()
@@ -706,7 +708,7 @@ def best_grown_body(run: EvolutionRun) -> np.ndarray:
 
 
 def load_side_regen(scale_name: str | None = None, *, source: EvolutionRun | None = None) -> dict:
-    """The side-view regrowth runs by name: ``data/regen_evolved/side_*`` at SCALE=cached
+    """The side-view regrowth runs by name: ``data/regen_evolved/sidev2_*`` at SCALE=cached
     (``regen-evolve --world side --locomotion`` on a side-view walker, grown by its genome); at
     SCALE=tiny one toy run (``--tiny``) on the best body of the toy run ``source``."""
     scale_name = scale_name or scale()
