@@ -2,7 +2,7 @@
 
     python bench/side_view_convergence.py [--random 200] [--seed 0] [--init-scales 0.1 1.0]
                                           [--dt-fracs 0.5 0.25 0.125 0.0625] [--no-before | --before-reference]
-                                          [--csv runs/side_view_convergence.csv]
+                                          [--csv runs/side_view_convergence.csv] [--from-csv CSV]
 
 Bodies: the best body of every cached side-view evolution run (``data/evolution/side*_2d_*/
 best.vxa``) and ``--random`` non-empty random 7x7 bodies (the feed-forward growth NCA with
@@ -13,9 +13,13 @@ half, quarter and eighth); the smallest is the reference. To save time, a body i
 travels more than ``--screen`` (1.5) voxel lengths at one of the larger steps: the others are
 counted as not travelling (a body that travels more than 2 at the reference and less than 1.5 at
 every other step is more than 25 % off at each, so the screen can only raise the share by leaving
-out such bodies; ``--screen 0`` simulates every body at the reference). Unless ``--no-before``, each body is
-also simulated in the world as it was before issue 27 (``BEFORE``: 10 solver iterations, no
-self-collision, loose voxels kept) at the first fraction, the cost baseline, and with
+out such bodies; ``--screen 0`` simulates every body at the reference). ``--from-csv`` prints
+the report of a saved ``--csv`` (a finished or a stopped study) without simulating;
+``--movers-of CSV`` simulates only the bodies that such a study simulated at its reference
+(the screen's movers), e.g. with ``--solver-iterations 10 --dt-fracs 0.0625 --no-before`` to
+see whether fewer solver passes keep those distances (compare with ``--compare CSV``). Unless ``--no-before``, each body is
+also simulated in the world as it was before issue 27 (``SideConfig.side_2d_v1``: 10 solver
+passes, no self-collision, loose voxels kept) at the first fraction, the cost baseline, and with
 ``--before-reference`` at the last one too (8 times the cost), for that world's own share.
 
 Printed, for every setting: the share of the bodies that travel more than ``--min-travel``
@@ -35,7 +39,6 @@ from pathlib import Path
 
 import numpy as np
 
-BEFORE = dict(solver_iterations=10, self_collision=False, largest_piece_only=False)  # the world of issue 15
 
 
 def bodies_of_runs(root: Path) -> list[tuple[str, np.ndarray]]:
@@ -68,34 +71,25 @@ def share_within(distance: np.ndarray, reference: np.ndarray, tol: float, min_tr
     return float((err <= tol).mean()), float(np.median(err)), int(moving.sum())
 
 
-def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--random", type=int, default=200)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--init-scales", type=float, nargs="+", default=[0.1, 1.0])
-    p.add_argument("--dt-fracs", type=float, nargs="+", default=[0.5, 0.25, 0.125, 0.0625])
-    p.add_argument("--tol", type=float, default=0.10)
-    p.add_argument("--min-travel", type=float, default=2.0)
-    p.add_argument("--screen", type=float, default=1.5)
-    p.add_argument("--no-before", action="store_true", help="skip the world before issue 27")
-    p.add_argument("--before-reference", action="store_true", help="the world before issue 27 at the last fraction too")
-    p.add_argument("--runs", type=Path, default=None, help="evolution folder (default: the data dir's)")
-    p.add_argument("--csv", type=Path, default=None)
-    args = p.parse_args(argv)
-    if args.random < 0 or len(args.dt_fracs) < 2:
-        p.error("--random must be >= 0 and --dt-fracs needs at least two fractions")
-
+def simulate_all(args, fracs):
+    """Every body at every setting, timed alternately; returns the table (also saved to ``--csv``)."""
     import pandas as pd
 
     from softregen import paper
     from softregen.sim2d import SideConfig, simulate_one
 
-    fracs = sorted(args.dt_fracs, reverse=True)
-    settings = {f"dt_frac {f:g}": SideConfig.side_2d(dt_frac=f) for f in fracs}
+    more = {} if args.solver_iterations is None else {"solver_iterations": args.solver_iterations}
+    settings = {f"dt_frac {f:g}": SideConfig.side_2d(dt_frac=f, **more) for f in fracs}
     if not args.no_before:
-        before = (fracs[0], fracs[-1]) if args.before_reference else (fracs[0],)
-        settings.update({f"before, dt_frac {f:g}": SideConfig.side_2d(dt_frac=f, **BEFORE) for f in before})
+        first = args.before_dt_frac or fracs[0]
+        before = (first, fracs[-1]) if args.before_reference else (first,)
+        settings.update({f"before, dt_frac {f:g}": SideConfig.side_2d_v1(dt_frac=f) for f in before})
     bodies = bodies_of_runs(args.runs or paper.data_dir() / "evolution") + random_bodies(args.random, args.init_scales, args.seed)
+    if args.movers_of:
+        saved = pd.read_csv(args.movers_of)
+        ref = [c for c in saved.columns if c.startswith("dt_frac") and c.endswith(" s")][-1]
+        movers = set(saved["body"][saved[ref].notna()])
+        bodies = [(n, b) for n, b in bodies if n in movers]
     print(f"{len(bodies)} bodies ({len(bodies) - args.random} best of the cached runs, {args.random} random); "
           f"settings: {', '.join(settings)}; load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs", flush=True)
     simulate_one(bodies[0][1], SideConfig.side_2d(sim_time=0.01))  # compile the kernels before timing
@@ -103,7 +97,7 @@ def main(argv=None):
     for k, (name, body) in enumerate(bodies):
         row = {"body": name, "voxels": int(np.count_nonzero(body))}
         for label, cfg in settings.items():
-            if label == reference and max(row[f"dt_frac {f:g}"] for f in fracs[:-1]) <= args.screen:
+            if label == reference and len(fracs) > 1 and max(row[f"dt_frac {f:g}"] for f in fracs[:-1]) <= args.screen:
                 row.update({label: 0.0, f"{label} s": np.nan, f"{label} diverged": False})
                 continue
             t0 = time.perf_counter()
@@ -117,24 +111,74 @@ def main(argv=None):
             if args.csv:
                 args.csv.parent.mkdir(parents=True, exist_ok=True)
                 pd.DataFrame(rows).to_csv(args.csv, index=False)
-    table = pd.DataFrame(rows)
-    base_time = table[f"before, dt_frac {fracs[0]:g} s"].mean() if not args.no_before else table[f"dt_frac {fracs[0]:g} s"].mean()
+    return pd.DataFrame(rows)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--random", type=int, default=200)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--init-scales", type=float, nargs="+", default=[0.1, 1.0])
+    p.add_argument("--dt-fracs", type=float, nargs="+", default=[0.5, 0.25, 0.125, 0.0625])
+    p.add_argument("--tol", type=float, default=0.10)
+    p.add_argument("--min-travel", type=float, default=2.0)
+    p.add_argument("--screen", type=float, default=1.5)
+    p.add_argument("--no-before", action="store_true", help="skip the world before issue 27")
+    p.add_argument("--before-reference", action="store_true", help="the world before issue 27 at the last fraction too")
+    p.add_argument("--runs", type=Path, default=None, help="evolution folder (default: the data dir's)")
+    p.add_argument("--csv", type=Path, default=None)
+    p.add_argument("--from-csv", type=Path, default=None, help="report on a saved --csv instead of simulating")
+    p.add_argument("--before-dt-frac", type=float, default=None, help="the before-world's step (default the first fraction)")
+    p.add_argument("--movers-of", type=Path, default=None, help="only the bodies this saved study simulated at its reference")
+    p.add_argument("--solver-iterations", type=int, default=None, help="override SideConfig.solver_iterations")
+    p.add_argument("--compare", type=Path, default=None,
+                   help="a saved study: report each setting here against that study's reference distance")
+    args = p.parse_args(argv)
+    if args.random < 0 or (len(args.dt_fracs) < 2 and not args.compare):
+        p.error("--random must be >= 0 and --dt-fracs needs at least two fractions (or --compare)")
+
+    import pandas as pd
+
+    fracs = sorted(args.dt_fracs, reverse=True)
+    if args.from_csv:
+        table = pd.read_csv(args.from_csv)
+        settings = [c for c in table.columns if c.startswith(("dt_frac", "before")) and not c.endswith((" s", "diverged"))]
+        print(f"{len(table)} bodies from {args.from_csv}")
+    else:
+        table = simulate_all(args, fracs)
+        settings = list(table.columns[2::3])
+    if args.compare:  # the reference distances of a saved study
+        saved = pd.read_csv(args.compare)
+        ref_col = [c for c in saved.columns if c.startswith("dt_frac") and not c.endswith((" s", "diverged"))][-1]
+        table = table.merge(saved[["body", ref_col]].rename(columns={ref_col: "reference"}), on="body")
+        for label in settings:
+            share, median, n = share_within(table[label].to_numpy(), table["reference"].to_numpy(), args.tol,
+                                            args.min_travel)
+            print(f"{label} against {args.compare}'s {ref_col}: {n} bodies > {args.min_travel:g}, share within "
+                  f"{args.tol:.0%} {share:.3g}, median rel. error {median:.3g}, {table[label + ' s'].mean():.3g} s per body")
+        before = [c for c in table.columns if c.startswith("before") and c.endswith(" s")]
+        for label in settings:
+            for b in before:
+                if b != f"{label} s":
+                    print(f"{label}: {(table[label + ' s'] / table[b]).mean():.3g} x the cost of {b[:-2]} (body by body)")
+        return
+    base = f"before, dt_frac {fracs[0]:g} s" if f"before, dt_frac {fracs[0]:g} s" in table else f"dt_frac {fracs[0]:g} s"
     report = []
     for label in settings:
         ref = f"before, dt_frac {fracs[-1]:g}" if label.startswith("before") else f"dt_frac {fracs[-1]:g}"
         if ref not in table:
             ref = f"dt_frac {fracs[-1]:g}"  # the world before, against the new world's reference
+        timed = table[table[f"{label} s"].notna()]
         share, median, n = share_within(table[label].to_numpy(), table[ref].to_numpy(), args.tol, args.min_travel)
         report.append({"setting": label, "reference": ref, f"bodies > {args.min_travel:g}": n,
                        "screened out": int(table[f"{label} s"].isna().sum()),
                        f"share within {args.tol:.0%}": share, "median rel. error": median,
-                       "diverged": int(table[f"{label} diverged"].sum()), "s per body": table[f"{label} s"].mean(),
-                       "x cost of before@today": table[f"{label} s"].mean() / base_time})
-        for part, rows_of in (("best of runs", ~table["body"].str.startswith("random_")),):
-            if rows_of.any():
-                sub = table[rows_of]
-                report[-1][f"share, {part}"] = share_within(sub[label].to_numpy(), sub[ref].to_numpy(), args.tol,
-                                                            args.min_travel)[0]
+                       "diverged": int(table[f"{label} diverged"].sum()), "s per body": timed[f"{label} s"].mean(),
+                       # over the bodies this setting simulated (the reference: those the screen let through)
+                       f"x cost of {base[:-2]}": (timed[f"{label} s"] / timed[base]).mean()})
+        evolved = ~table["body"].str.startswith("random_")
+        report[-1]["share, best of runs"] = share_within(table[label][evolved].to_numpy(), table[ref][evolved].to_numpy(),
+                                                         args.tol, args.min_travel)[0]
     print(pd.DataFrame(report).to_string(index=False, float_format=lambda v: f"{v:.3g}"))
     print(f"load average at the end {os.getloadavg()[0]:.2f} (the machine is shared: only the ratios hold)")
 

@@ -90,7 +90,7 @@ gif_dir.mkdir(exist_ok=True)
 walkers, rows = {}, []
 for r in runs:
     body = paper.best_grown_body(r)
-    cfg = side_config(r, record_every=10 if SCALE == "tiny" else 40)
+    cfg = side_config(r, record_every=80 if SCALE == "tiny" else 320)
     res = sim2d.simulate([body], cfg, workers=1)
     walkers[r.name] = (body, res.trajectory[0], cfg)
     gif = gif_dir / f"{r.name}.gif"

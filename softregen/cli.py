@@ -563,8 +563,9 @@ def _add_simulate(sub):
     p.add_argument("robots", nargs="+", metavar="ROBOT", help=".vxa/.npy morphology or FILE.json#ROBOT_ID")
     p.add_argument("--world", choices=("floor", "side"), default="floor",
                    help="floor: the paper's world (default); side: (1, Y, X) sheets stood up, y as height")
-    p.add_argument("--preset", choices=["auto", "paper-3d", "paper-2d", "side-2d"], default="auto",
-                   help="auto: paper-2d for (1, Y, X) sheets and paper-3d otherwise on the floor, side-2d in the side view")
+    p.add_argument("--preset", choices=["auto", "paper-3d", "paper-2d", "side-2d", "side-2d-v1"], default="auto",
+                   help="auto: paper-2d for (1, Y, X) sheets and paper-3d otherwise on the floor, side-2d in the side "
+                        "view (side-2d-v1: the side view before issue 27, of the cached side_2d_* runs)")
     p.add_argument("--sim-time", type=float, default=None, help="override the simulated time (s)")
     p.add_argument("--settle-early", action="store_true", help="end settling once a body is at rest (floor world)")
     p.add_argument("--gif", type=Path, default=None, metavar="PATH",
@@ -575,7 +576,7 @@ def _add_simulate(sub):
     p.set_defaults(func=_cmd_simulate)
 
 
-SIDE_GIF_EVERY = 40  # side-view steps per recorded frame (about 4 ms: 75 frames in a 0.3 s run)
+SIDE_GIF_EVERY = 320  # side-view steps per recorded frame (about 4 ms at the default step: 75 frames in a 0.3 s run)
 
 
 def _simulate_config(name: str, args, side: bool):
@@ -605,9 +606,9 @@ def _cmd_simulate(args):
     from . import morphology, sim, sim2d
 
     side = args.world == "side"
-    if args.preset != "auto" and (args.preset == "side-2d") != side:
-        raise UserError(f"--preset {args.preset} belongs to the {'side' if args.preset == 'side-2d' else 'floor'} "
-                        f"world; add --world {'side' if args.preset == 'side-2d' else 'floor'} or drop --preset")
+    if args.preset != "auto" and args.preset.startswith("side-") != side:
+        world = "side" if args.preset.startswith("side-") else "floor"
+        raise UserError(f"--preset {args.preset} belongs to the {world} world; add --world {world} or drop --preset")
     if side and args.settle_early:
         raise UserError("--settle-early applies to the floor world only")
     if args.gif and args.gif.suffix.lower() == ".gif" and len(args.robots) != 1:

@@ -17,9 +17,11 @@ import pytest
 from softregen.materials import BONE, CELL_TYPES, MUSCLE, MUSCLE_COUNTER, SOFT
 from softregen.morphology import MorphologyError
 from softregen.sim2d import SideConfig, World, build, simulate, simulate_one
+from softregen.sim2d.config import V1
 
 G = 27.468 / 1e-3  # |gravity| in voxel sizes / s^2
 QUIET = dict(actuation_enabled=False)
+COARSE = dict(dt_frac=0.5)  # 8x the default step, for the checks that hold at any stable step (fast)
 
 
 def sheet(rows):
@@ -88,6 +90,15 @@ def test_bad_settings_are_refused(bad):
         SideConfig.side_2d(**bad)
 
 
+def test_the_world_before_issue_27_is_a_preset():
+    v1 = SideConfig.preset("side_2d_v1", sim_time=0.1)
+    assert (v1.dt_frac, v1.solver_iterations, v1.self_collision, v1.largest_piece_only, v1.sim_time) == \
+        (0.5, 10, False, False, 0.1)
+    assert SideConfig.side_2d().replace(**V1) == SideConfig.side_2d_v1()
+    with pytest.raises(ValueError, match="side-2d-v1"):
+        SideConfig.preset("side-3d")
+
+
 def test_bad_worker_counts_are_refused():
     with pytest.raises(ValueError, match="workers"):
         simulate([walker()], workers=0)
@@ -96,7 +107,7 @@ def test_bad_worker_counts_are_refused():
 # --- physics with known answers -----------------------------------------------------------------
 
 def _settled(m, **settings):
-    world = World(build(m), SideConfig.side_2d(**QUIET, **settings))
+    world = World(build(m), SideConfig.side_2d(**QUIET, **COARSE, **settings))
     world.step(math.ceil(0.06 / world.dt))
     return world
 
@@ -135,7 +146,7 @@ def test_a_resting_block_sags_as_linear_elasticity_says():
 
 def test_a_passive_body_dropped_comes_to_rest_and_its_energy_never_grows():
     m = sheet([[SOFT, BONE, SOFT], [SOFT, SOFT, SOFT], [SOFT, SOFT, SOFT], [0, 0, 0]])  # dropped from a voxel up
-    world = World(build(m), SideConfig.side_2d(**QUIET))
+    world = World(build(m), SideConfig.side_2d(**QUIET, **COARSE))  # the largest step: the hardest test
     energy = [world.energy()]
     for _ in range(150):
         world.step(35)
@@ -216,7 +227,8 @@ def test_a_symmetric_body_does_not_walk_and_mirror_images_walk_mirrored():
     """Mirror images walk the same distance the other way, within 1 %, and a symmetric body
     not at all. With pymunk's 10 solver passes of before they did not (one muscle voxel walked
     +0.37 voxel lengths, and so did its mirror image; random bodies differed by up to 8 %)."""
-    assert abs(_signed_travel(sheet([[MUSCLE]]), 0.3)) < 1e-3
+    assert abs(_signed_travel(sheet([[MUSCLE]]), 0.15)) < 1e-3
+    assert _signed_travel(sheet([[MUSCLE]]), 0.15, **V1) > 0.05  # the world before issue 27
     assert abs(_signed_travel(sheet([[MUSCLE, SOFT, MUSCLE], [BONE, 0, BONE]]), 0.15)) < 1e-3
     for body in (walker(), sheet([[MUSCLE, 0, MUSCLE_COUNTER], [SOFT, BONE, MUSCLE], [MUSCLE_COUNTER, SOFT, SOFT]])):
         there, back = _signed_travel(body, 0.15), _signed_travel(body[:, :, ::-1].copy(), 0.15)
@@ -265,7 +277,7 @@ def test_the_largest_piece_walks_alone_unless_told_otherwise():
 
 def test_the_same_body_gives_the_same_distance_whatever_the_batch_and_workers():
     other = sheet([[MUSCLE_COUNTER, SOFT, MUSCLE], [SOFT, 0, SOFT]])
-    cfg = SideConfig.side_2d(sim_time=0.08)
+    cfg = SideConfig.side_2d(sim_time=0.08, **COARSE)
     one = simulate([walker(), other], cfg, workers=1)
     again = simulate([walker(), other], cfg, workers=1)
     np.testing.assert_array_equal(one.distance, again.distance)
@@ -292,7 +304,7 @@ def test_a_trajectory_holds_every_corner_and_the_quads_that_draw_each_voxel():
 
 # --- the side-view world in the GA, regen-evolve and the CLI -------------------------------------
 
-SHORT = dict(sim_time=0.06, settle_time=0.02)
+SHORT = dict(sim_time=0.03, settle_time=0.01)
 
 
 def test_an_evolution_in_the_side_world_scores_bodies_as_sim2d_does(tmp_path):
@@ -395,9 +407,10 @@ def test_a_side_view_fitness_ensemble_halves_the_step():
     from softregen.backends import make_fitness
 
     fit = make_fitness("simulator", 2, world="side", ensemble=3, reduce="min", sim_overrides=SHORT)
-    assert fit.describe()["dt_frac"] == [0.5, 0.25, 0.125] and fit.describe()["world"] == "side"
+    steps = [SideConfig.side_2d().dt_frac * f for f in (1, 0.5, 0.25)]
+    assert fit.describe()["dt_frac"] == steps and fit.describe()["world"] == "side"
     body = walker()
-    runs = [simulate([body], SideConfig.side_2d(dt_frac=f, **SHORT), workers=1).fitness[0] for f in (0.5, 0.25, 0.125)]
+    runs = [simulate([body], SideConfig.side_2d(dt_frac=f, **SHORT), workers=1).fitness[0] for f in steps]
     assert fit([body]).fitness[0] == min(runs)
 
 
@@ -408,5 +421,5 @@ def test_a_rescored_side_view_evolution_runs(tmp_path):
                                           fitness_reduce="min", fitness_rescore=0.34, **SHORT)
     out = evolve.run(config, 0, tmp_path / "run", progress=False)
     rescore = json.loads((out / "config.json").read_text())["fitness"]["rescore"]
-    assert rescore["dt_frac"] == [0.5, 0.25] and rescore["top"] == 2
+    assert rescore["dt_frac"] == [SideConfig.side_2d().dt_frac, SideConfig.side_2d().dt_frac / 2] and rescore["top"] == 2
     assert len(evolve.load_run(out).generations) == 2

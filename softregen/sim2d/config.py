@@ -6,6 +6,9 @@ import math
 from dataclasses import dataclass, fields, replace
 
 
+V1 = dict(dt_frac=0.5, solver_iterations=10, self_collision=False, largest_piece_only=False)  # side_2d_v1's numerics
+
+
 @dataclass(frozen=True)
 class SideConfig:
     """Physical and numerical settings of the side-view world (SI units, like ``SimConfig``).
@@ -41,7 +44,7 @@ class SideConfig:
     bond_damping: float = 1.0  # ratio of critical damping of each voxel spring (the paper's bond damping)
 
     # --- time step and numerics ----------------------------------------------------------------
-    dt_frac: float = 0.5  # fraction of 2 / omega_max, the bound on the stable step of the lattice
+    dt_frac: float = 0.0625  # fraction of 2 / omega_max, the stable step's bound (bench/side_view_convergence.py)
     solver_iterations: int = 20  # pymunk's contact and damping solver passes per step (10 breaks mirror symmetry)
     divergence_strain: float = 100.0  # a spring stretched this many rest lengths marks the robot diverged
     record_every: int = 0  # record corner positions every N steps (0: no trajectory)
@@ -53,11 +56,20 @@ class SideConfig:
         return replace(cls(sim_time=0.3, settle_time=0.05, voxel_cost=0.0), **overrides)
 
     @classmethod
+    def side_2d_v1(cls, **overrides) -> "SideConfig":
+        """The world before issue 27, that of the cached ``side_2d_*`` runs: 10 solver passes,
+        no self-collision, loose voxels kept, half the stability bound for the step."""
+        return cls.side_2d(**{**V1, **overrides})
+
+    @classmethod
     def preset(cls, name: str, **overrides) -> "SideConfig":
-        """``side-2d`` (underscores accepted) by name, as the CLI spells it."""
-        if name.replace("_", "-").lower() == "side-2d":
+        """``side-2d`` or ``side-2d-v1`` (underscores accepted) by name, as the CLI spells it."""
+        key = name.replace("_", "-").lower()
+        if key == "side-2d":
             return cls.side_2d(**overrides)
-        raise ValueError(f"unknown side-view preset {name!r}; known: side-2d")
+        if key == "side-2d-v1":
+            return cls.side_2d_v1(**overrides)
+        raise ValueError(f"unknown side-view preset {name!r}; known: side-2d, side-2d-v1")
 
     def __post_init__(self):
         for f in fields(self):

@@ -21,6 +21,8 @@ lengths in voxel sizes, masses in voxel masses, time in seconds.
 Time step: the fastest mode of the free lattice has omega^2 <= 2 max_i (sum_j k_ij) / m_i
 (Gershgorin), the same 9 E / (rho L^2) at every corner of every body of one material; the
 step is ``dt_frac`` times 2 / omega_max, the stability bound of the semi-implicit Euler step.
+Half the bound is stable, but distances walked there are not yet those of a finer step (issue
+27, bench/side_view_convergence.py): the default is an eighth of that half.
 """
 
 from __future__ import annotations
