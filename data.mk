@@ -210,8 +210,10 @@ paper-pipeline: paper-regen-evolve paper-regen
 # `make -f data.mk side-view-evolution` runs them one after another (seed 0 ff, seed 0 LSTM,
 # seed 1 ff, ...), each resumed from its checkpoint.npz if it was stopped (SIGTERM stops a run
 # cleanly at the end of a generation), and skips the finished ones.
-SIDE_POPULATION ?= 30
-SIDE_GENERATIONS ?= 30
+# The default step costs about 8x the step of issue 15 per body (bench/side_view_convergence.py):
+# 20 x 16 per run, ten runs, is about 4 h of one core.
+SIDE_POPULATION ?= 20
+SIDE_GENERATIONS ?= 16
 SIDE_SEEDS ?= 0 1 2 3 4
 SIDE_REGEN_GENERATIONS ?= 300
 SIDE_RUNS := $(foreach s,$(SIDE_SEEDS),$(foreach n,ff lstm,$(EVO)/sidev2_2d_$(n)_p$(SIDE_POPULATION)_g$(SIDE_GENERATIONS)_s$(s)))

@@ -90,7 +90,8 @@ def simulate_all(args, fracs):
         ref = [c for c in saved.columns if c.startswith("dt_frac") and c.endswith(" s")][-1]
         movers = set(saved["body"][saved[ref].notna()])
         bodies = [(n, b) for n, b in bodies if n in movers]
-    print(f"{len(bodies)} bodies ({len(bodies) - args.random} best of the cached runs, {args.random} random); "
+    evolved = sum(not n.startswith("random_") for n, _ in bodies)
+    print(f"{len(bodies)} bodies ({evolved} best of the cached runs, {len(bodies) - evolved} random); "
           f"settings: {', '.join(settings)}; load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs", flush=True)
     simulate_one(bodies[0][1], SideConfig.side_2d(sim_time=0.01))  # compile the kernels before timing
     reference, rows = f"dt_frac {fracs[-1]:g}", []

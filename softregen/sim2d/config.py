@@ -45,7 +45,7 @@ class SideConfig:
 
     # --- time step and numerics ----------------------------------------------------------------
     dt_frac: float = 0.0625  # fraction of 2 / omega_max, the stable step's bound (bench/side_view_convergence.py)
-    solver_iterations: int = 20  # pymunk's contact and damping solver passes per step (10 breaks mirror symmetry)
+    solver_iterations: int = 10  # pymunk's contact and damping solver passes per step (at 8x the step 10 leave mirror images unequal)
     divergence_strain: float = 100.0  # a spring stretched this many rest lengths marks the robot diverged
     record_every: int = 0  # record corner positions every N steps (0: no trajectory)
 
