@@ -25,7 +25,10 @@
 # The world is that of issue 27: bodies stay solid (a corner of one voxel is pushed out of any
 # voxel it is no corner of), only a body's largest face-joined piece walks (voxels joined to it
 # by a corner only, or not at all, are removed before the run: `SideConfig.largest_piece_only`),
-# and the step is the one `bench/side_view_convergence.py` found to converge.
+# and the step is an eighth of the old one, the finest of `bench/side_view_convergence.py`
+# (at the coarser steps only 48-73 % of the random and evolved bodies that walk came within 10 %
+# of their distance at it). The table of (b) shows whether each evolved walker keeps its
+# distance at finer steps still.
 #
 # At `SCALE=cached` the runs are read from `data/evolution/sidev2_2d_*` and
 # `data/regen_evolved/sidev2_*` (`make -f data.mk side-view`; `data/MANIFEST.md` gives their
