@@ -357,8 +357,9 @@ def test_the_cli_simulates_from_the_side_into_one_gif(tmp_path, capsys):
     cube = morphology.save(np.ones((2, 2, 2), np.uint8), tmp_path / "cube.npy")
     assert cli.main(["simulate", str(cube), "--world", "side"]) == 2
     assert "flat sheets" in capsys.readouterr().err
-    assert cli.main(["simulate", str(path), "--preset", "side-2d"]) == 2
-    assert "--world side" in capsys.readouterr().err
+    for preset in ("side-2d", "side-2d-v1"):
+        assert cli.main(["simulate", str(path), "--preset", preset]) == 2
+        assert "--world side" in capsys.readouterr().err
 
 
 def _running(pid: int) -> bool:
