@@ -6,6 +6,9 @@ import math
 from dataclasses import dataclass, fields, replace
 
 
+V1 = dict(dt_frac=0.5, solver_iterations=10, self_collision=False, largest_piece_only=False)  # side_2d_v1's numerics
+
+
 @dataclass(frozen=True)
 class SideConfig:
     """Physical and numerical settings of the side-view world (SI units, like ``SimConfig``).
@@ -27,6 +30,8 @@ class SideConfig:
     floor_enabled: bool = True  # the floor y = 0, with friction
     friction: float = 1.0  # Coulomb coefficient at the floor (the paper's static 1.0; pymunk has one)
     node_radius: float = 0.05  # voxel sizes: the circle at each corner mass that touches the floor
+    self_collision: bool = True  # a corner mass inside a voxel it is no corner of is pushed out (world.self_contact)
+    largest_piece_only: bool = True  # walk the largest face-joined piece only; voxels joined to it at most by a corner are removed
 
     # --- actuation (the paper's thermal muscles) -----------------------------------------------
     actuation_enabled: bool = True  # muscles change rest size once t >= settle_time
@@ -39,8 +44,8 @@ class SideConfig:
     bond_damping: float = 1.0  # ratio of critical damping of each voxel spring (the paper's bond damping)
 
     # --- time step and numerics ----------------------------------------------------------------
-    dt_frac: float = 0.5  # fraction of 2 / omega_max, the bound on the stable step of the lattice
-    solver_iterations: int = 10  # pymunk's contact and damping solver passes per step
+    dt_frac: float = 0.0625  # fraction of 2 / omega_max, the stable step's bound (bench/side_view_convergence.py)
+    solver_iterations: int = 10  # pymunk's contact and damping solver passes per step (at 8x the step 10 leave mirror images unequal)
     divergence_strain: float = 100.0  # a spring stretched this many rest lengths marks the robot diverged
     record_every: int = 0  # record corner positions every N steps (0: no trajectory)
 
@@ -51,11 +56,20 @@ class SideConfig:
         return replace(cls(sim_time=0.3, settle_time=0.05, voxel_cost=0.0), **overrides)
 
     @classmethod
+    def side_2d_v1(cls, **overrides) -> "SideConfig":
+        """The world before issue 27, that of the cached ``side_2d_*`` runs: 10 solver passes,
+        no self-collision, loose voxels kept, half the stability bound for the step."""
+        return cls.side_2d(**{**V1, **overrides})
+
+    @classmethod
     def preset(cls, name: str, **overrides) -> "SideConfig":
-        """``side-2d`` (underscores accepted) by name, as the CLI spells it."""
-        if name.replace("_", "-").lower() == "side-2d":
+        """``side-2d`` or ``side-2d-v1`` (underscores accepted) by name, as the CLI spells it."""
+        key = name.replace("_", "-").lower()
+        if key == "side-2d":
             return cls.side_2d(**overrides)
-        raise ValueError(f"unknown side-view preset {name!r}; known: side-2d")
+        if key == "side-2d-v1":
+            return cls.side_2d_v1(**overrides)
+        raise ValueError(f"unknown side-view preset {name!r}; known: side-2d, side-2d-v1")
 
     def __post_init__(self):
         for f in fields(self):
@@ -77,6 +91,9 @@ class SideConfig:
         if isinstance(self.solver_iterations, bool) or not isinstance(self.solver_iterations, int) \
                 or self.solver_iterations < 1:
             raise ValueError(f"SideConfig.solver_iterations must be an int >= 1, got {self.solver_iterations!r}")
+        for name in ("gravity_enabled", "floor_enabled", "actuation_enabled", "self_collision", "largest_piece_only"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"SideConfig.{name} must be True or False, got {getattr(self, name)!r}")
         if self.record_every < 0 or self.divergence_strain <= 1:
             raise ValueError("SideConfig: record_every must be >= 0 and divergence_strain > 1")
 
