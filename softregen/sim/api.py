@@ -126,14 +126,22 @@ def _engine(batch, precision: str = "f64"):
                    key=lambda k: (k[1] * k[2], k))
     if built:
         return _ENGINES[built[0]]
+    key = capacity(batch.n_robots, batch.n_voxels, precision)
+    assert fits(key)
+    _ENGINES[key] = Engine(*key[1:], precision=precision)
+    return _ENGINES[key]
+
+
+def capacity(n_robots: int, n_voxels: int, precision: str = "f64") -> tuple:
+    """(precision, robots, voxels, links, surface voxels) of an engine with room for any
+    ``n_robots`` bodies of ``n_voxels`` voxels in all: powers of two in robots and voxels."""
+    LANES = PRECISIONS[precision]
+    robots, voxels = _bucket(n_robots, 64), _bucket(n_voxels, 4096)
     # a voxel owns at most its three positive-side links; each robot pads each axis to whole
     # packets; one zero packet more, which missing links read
     links = 3 * voxels + 3 * (LANES - 1) * robots + LANES
     links += -links % LANES
-    key = (precision, robots, voxels, links, voxels)
-    assert fits(key)
-    _ENGINES[key] = Engine(*key[1:], precision=precision)
-    return _ENGINES[key]
+    return (precision, robots, voxels, links, voxels)
 
 
 def _check_fixed(fixed, ms):

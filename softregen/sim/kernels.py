@@ -197,6 +197,11 @@ class Engine:
         with default_fp(self.fp):
             self._load(*(np.ascontiguousarray(a) for a in arrays))
 
+    def set_state(self, *arrays):
+        """Put a handed-on state into a freshly loaded batch (``softregen.sim.live``); see _set_state."""
+        with default_fp(self.fp):
+            self._set_state(*(np.ascontiguousarray(a) for a in arrays))
+
     def step(self):
         """One step of every active robot, parallel over links, then voxels, then robots (for
         wide devices: a GPU runs thousands of links at once)."""
@@ -277,6 +282,68 @@ class Engine:
             self.r_cm[r] = self._centre_of_mass(r)
             if self.r_active[r]:
                 self._prepare(r, L)
+
+    # ------------------------------------------------------------------------------------------
+    @ti.kernel
+    def _set_state(self, r_f: ti.types.ndarray(), r_i: ti.types.ndarray(), v_f: ti.types.ndarray(),
+                   v_c: ti.types.ndarray(), l_f: ti.types.ndarray(), l_i: ti.types.ndarray()):
+        """A state handed on from an earlier batch of the same robots (after ``_load``).
+
+        ``r_f`` per robot (t, settle-time centre of mass x y z, centre of mass x y z, fastest
+        voxel speed, time at rest, displacement since the contact lists were built, actuation
+        factor); ``r_i`` (steps, active, diverged, centre of mass taken, overflow, changed);
+        ``v_f`` per voxel (position, quaternion, rest size, linear and angular momentum),
+        ``v_c`` its contact partners (count, then the partners); ``l_f`` per link its last
+        link-frame values (bond damping), ``l_i`` (small-angle flag, fresh).
+
+        A robot whose body did not change gets its state back as it was, contact lists
+        included, so it steps on exactly as if nothing had happened. A changed one recomputes
+        its centre of mass and does what comes before a step, with its contact lists rebuilt;
+        its fresh links (just made) take their last values from the current poses, so that
+        they start without a damping velocity: their packets are evaluated once, and every
+        other link of those packets gets its handed-on values back.
+        """
+        L = self.params[P_L]
+        Lf = self.fparams[P_L]
+        W = ti.static(self.W)
+        for r in range(self.n[0]):
+            self.r_t[r] = r_f[r, 0]
+            self.r_ini_cm[r] = vec3d(r_f[r, 1], r_f[r, 2], r_f[r, 3])
+            self.r_cm[r] = vec3d(r_f[r, 4], r_f[r, 5], r_f[r, 6])
+            self.r_maxvel[r], self.r_rest[r] = r_f[r, 7], r_f[r, 8]
+            self.r_maxdisp[r], self.r_act[r] = r_f[r, 9], r_f[r, 10]
+            self.r_steps[r], self.r_active[r], self.r_diverged[r] = r_i[r, 0], r_i[r, 1], r_i[r, 2]
+            self.r_cm_init[r], self.r_overflow[r] = r_i[r, 3], r_i[r, 4]
+        for i in range(self.n[1]):
+            for p in ti.static(range(2)):
+                self.pose[p, i] = ti.Vector([v_f[i, c] for c in ti.static(range(8))], dt=self.fp)
+            self.linmom[i] = ti.Vector([v_f[i, 8 + c] for c in ti.static(range(3))], dt=self.fp)
+            self.angmom[i] = ti.Vector([v_f[i, 11 + c] for c in ti.static(range(3))], dt=self.fp)
+            self.v_ncand[i] = v_c[i, 0]
+            for c in range(v_c[i, 0]):
+                self.v_cand[i, c] = v_c[i, 1 + c]
+        for l in range(self.n[2]):
+            self.l_small[l] = l_i[l, 0]
+            for c in ti.static(range(9)):
+                self.l_last[l // W, c][l % W] = l_f[l, c]
+        for k in range(self.n[2] // W):
+            fresh = 0
+            for j in ti.static(range(W)):
+                fresh |= l_i[k * W + j, 1]
+            r = ti.max(self.l_robot[k * W], 0)
+            if fresh and self.r_active[r]:
+                self._link_packet(k, r, Lf, True)
+        for l in range(self.n[2]):
+            if l_i[l, 1] == 0:
+                self.l_small[l] = l_i[l, 0]
+                for c in ti.static(range(9)):
+                    self.l_last[l // W, c][l % W] = l_f[l, c]
+        for r in range(self.n[0]):
+            if r_i[r, 5]:
+                self.r_cm[r] = self._centre_of_mass(r)
+                self.r_maxdisp[r] = 1e30  # the body changed: rebuild its contact lists
+                if self.r_active[r]:
+                    self._prepare(r, L)
 
     # ------------------------------------------------------------------------------------------
     @ti.kernel

@@ -118,11 +118,15 @@ def _nearby_masks(occ: np.ndarray) -> np.ndarray:
     return mask
 
 
-def pack(morphologies: list[np.ndarray], config: SimConfig, fixed=None, lanes: int | None = None) -> Batch:
+def pack(morphologies: list[np.ndarray], config: SimConfig, fixed=None, lanes: int | None = None,
+         unlinked=None) -> Batch:
     """Lay out validated morphologies ``m[z, y, x]`` as one batch.
 
     ``fixed``: optional per-robot boolean arrays of the morphologies' shapes (or None) marking
     clamped voxels. ``lanes``: links per packet (default: that of ``config.precision``).
+    ``unlinked``: optional (N, 3) booleans, per voxel (robot by robot, raster order) and axis:
+    no link to its face neighbour on the positive side of that axis (a body whose links form
+    as it changes, ``softregen.sim.live``; both voxels then count as surface).
     """
     LANES = lanes or PRECISIONS[config.precision]
     R = len(morphologies)
@@ -158,6 +162,14 @@ def pack(morphologies: list[np.ndarray], config: SimConfig, fixed=None, lanes: i
     neighbour = np.full((N, 6), -1, dtype=np.int64)
     for d, (dx, dy, dz) in enumerate(DIRECTIONS):
         neighbour[:, d] = index[r_idx, z_idx + dz, y_idx + dy, x_idx + dx]
+    if unlinked is not None:
+        unlinked = np.asarray(unlinked, dtype=bool)
+        if unlinked.shape != (N, 3):
+            raise ValueError(f"unlinked must be ({N}, 3), got {unlinked.shape}")
+        for axis in range(3):
+            off = unlinked[:, axis] & (neighbour[:, 2 * axis] >= 0)
+            neighbour[neighbour[off, 2 * axis], 2 * axis + 1] = -1
+            neighbour[off, 2 * axis] = -1
     surface = (neighbour < 0).any(axis=1).astype(np.int32)
     clamp = np.zeros(grid.shape, dtype=bool)
     for r, f in enumerate(fixed or []):
