@@ -571,6 +571,128 @@ def _regrow_all(args, model, payload):
 
 # --- sweep-damage (issue 28: regrowth against the share of the body removed) ------------------
 
+def _add_walk_regrow(sub):
+    p = sub.add_parser("walk-regrow", help="walk the grown target, damage it in mid-stride and regrow it while "
+                                           "it walks; print its speed per actuation cycle")
+    p.add_argument("model", metavar="MODEL", help="model.pt written by train-regen (or its folder)")
+    p.add_argument("--damage", required=True, action="append", metavar="KIND",
+                   help="the damage (left, right, top, bottom, front, back, sphere:R, random:F, chunk:F, ball:F, "
+                        "cut:SIDE:W, ...); repeat the option to walk several robots side by side, one per damage")
+    p.add_argument("--at", type=_real(0.1, above=True, unit=" s"), default=0.3, metavar="T",
+                   help="when the damage strikes, s (rounded to whole actuation cycles; default 0.3)")
+    p.add_argument("--regrow-time", type=SECONDS, default=1.25, metavar="S",
+                   help="seconds of walking after the damage (default 1.25: 200 NCA steps)")
+    p.add_argument("--nca-per-cycle", type=_whole(1, 64), default=4, metavar="N",
+                   help="NCA steps per actuation cycle (default 4: one per quarter cycle)")
+    p.add_argument("--grow-steps", type=STEPS, default=60, help="growth steps from the seed (default 60)")
+    p.add_argument("--seed", type=SEED, default=0)
+    p.add_argument("--tiny", action="store_true", help="toy sizes (WalkRegrowConfig.tiny), for tests")
+    p.add_argument("--json", action="store_true", help="print one JSON object (the whole record)")
+    p.add_argument("--gif", metavar="FILE", help="an animated GIF of the first robot walking, cut and regrowing")
+    p.add_argument("--out", metavar="FILE", help="the same as an interactive view (.html)")
+    p.add_argument("--threads", type=COUNT, default=1, help="torch threads (default 1)")
+    p.set_defaults(func=_cmd_walk_regrow)
+
+
+def _cmd_walk_regrow(args):
+    import numpy as np
+    import torch
+
+    from . import damage, walk_regrow
+    from .nca import load_model
+
+    torch.set_num_threads(max(1, args.threads))
+    for name, ext in (("gif", ".gif"), ("out", ".html")):
+        path = getattr(args, name)
+        if path and not path.endswith(ext):
+            raise UserError(f"--{name} {path}: the file must end in {ext}")
+        if path and not Path(path).parent.is_dir():
+            raise UserError(f"--{name} {path}: its folder {Path(path).parent} does not exist")
+    try:
+        kinds = [damage.parse(d) for d in args.damage]
+        for k in kinds:
+            if k.rounds > 1:
+                raise UserError(f"--damage {k}: a walk takes one damage at --at (not repeat:K:KIND)")
+        frames = 2 if (args.gif or args.out) else 0
+        make = walk_regrow.WalkRegrowConfig.tiny if args.tiny else walk_regrow.WalkRegrowConfig.paper
+        kw = dict(seed=args.seed, frames_per_cycle=frames)
+        if not args.tiny:
+            kw.update(damage_time=args.at, regrow_time=args.regrow_time, nca_per_cycle=args.nca_per_cycle,
+                      grow_steps=args.grow_steps)
+        if frames and kw.get("nca_per_cycle", 2) % frames:
+            kw["frames_per_cycle"] = 1
+        cfg = make(**kw)
+    except ValueError as e:  # DamageError included
+        raise UserError(f"bad walk-regrow settings: {e}") from None
+    model_path = Path(args.model) / "model.pt" if Path(args.model).is_dir() else Path(args.model)
+    try:
+        model, payload = load_model(model_path)
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    if "target" not in payload:
+        raise UserError(f"{model_path} holds no target morphology (not written by train-regen?)")
+    for k in kinds:
+        try:
+            k.mask(payload["target"], np.random.default_rng(0))  # an impossible damage fails here, before the walk
+        except damage.DamageError as e:
+            raise UserError(str(e)) from None
+    try:
+        res = walk_regrow.walk_regrow(model, payload, kinds, cfg)
+    except (ValueError, damage.DamageError) as e:
+        raise UserError(str(e)) from None
+    name = model_path.parent.name
+    if args.gif or args.out:
+        frames = res["frames"][0]
+        title = f"{name}, {res['robots'][0]['damage']} at {res['damage_time']:.2f} s"
+        if args.gif:
+            from .render import living_gif
+
+            living_gif(args.gif, frames, damage_time=res["damage_time"], settle_time=0.05, title=title)
+        if args.out:
+            from .view import living_figure, write_html
+
+            write_html(living_figure(frames, damage_time=res["damage_time"], settle_time=0.05, title=title), args.out)
+    res.pop("frames", None)
+    failed = [r["damage"] for r in res["robots"] if r["diverged"]]
+    if args.json:
+        print(json.dumps(res))
+    else:
+        _print_walk_regrow(res, name)
+    if failed:
+        print(f"softregen walk-regrow: error: the simulation diverged for damage {', '.join(failed)}: "
+              f"no figures for it", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _print_walk_regrow(res: dict, name: str) -> None:
+    from . import walk_regrow
+
+    c = res["config"]
+    print(f"{name}: grown to {100 * res['similarity_grown']:.1f} % of its target in {c['grow_steps']} steps; damage at "
+          f"{res['damage_time']:.3f} s, then one NCA step every {res['steps_per_nca_step']} physics steps "
+          f"({c['nca_per_cycle']} a cycle of {1000 * res['cycle_s']:.2f} ms) for {res['sim_time'] - res['damage_time']:.2f} s")
+    fmt = lambda v, f="{:.2f}": "-" if v is None else f.format(v)  # noqa: E731
+    for r in res["robots"]:
+        print(f"  {r['damage']}: removed {100 * r['removed_share']:.0f} % of the body; speed (voxel lengths per cycle) "
+              f"before {fmt(r.get('speed_before'))}, just after {fmt(r.get('speed_after'))} "
+              f"({fmt(r.get('after_ratio') and 100 * r['after_ratio'], '{:.0f} %')}), regrown "
+              f"{fmt(r.get('speed_regrown'))} ({fmt(r.get('regrown_ratio') and 100 * r['regrown_ratio'], '{:.0f} %')}); "
+              f"{walk_regrow.SIMILAR:.0%} similar after {fmt(r.get('time_to_similar'), '{:.3f} s')}, "
+              f"{c['recovered']:.0%} of the speed back after {fmt(r.get('time_to_recover'), '{:.3f} s')}")
+    head = "cycle   t (s)  " + "  ".join(f"{r['damage'][:12]:>12}" for r in res["robots"])
+    print(head + "   (speed per cycle; similarity at the cycle's end after the damage)")
+    npc = c["nca_per_cycle"]
+    for k, t in enumerate(res["cycle_end"]):
+        cells = []
+        for r in res["robots"]:
+            j = (k + 1 - res["damage_cycle"]) * npc
+            sim = f" {100 * r['similarity'][j]:5.1f}%" if 0 <= j < len(r["similarity"]) else "       "
+            cells.append(f"{r['speed'][k]:5.2f}{sim}")
+        mark = " <- damage" if k + 1 == res["damage_cycle"] else ""
+        print(f"{k + 1:5d}  {t:6.3f}  " + "  ".join(f"{x:>12}" for x in cells) + mark)
+
+
 def _add_sweep_damage(sub):
     p = sub.add_parser("sweep-damage", help="regrowth and walking against the share of the body removed "
                                             "(random, chunk, sphere) and under repeated damage")
@@ -1165,13 +1287,14 @@ def _cmd_campaign(args):
 
 
 SUBCOMMANDS = [_add_info, _add_convert, _add_simulate, _add_evolve, _add_grow, _add_train_regen, _add_regrow,
-               _add_sweep_damage, _add_regen_evolve, _add_pick_targets, _add_view, _add_campaign]
+               _add_sweep_damage, _add_walk_regrow, _add_regen_evolve, _add_pick_targets, _add_view, _add_campaign]
 
 
 # The outputs of each subcommand (argument names): a failed command removes those it created.
 OUTPUTS = {"convert": ("dest",), "evolve": ("out",), "grow": ("out", "strip", "trajectory"),
            "train-regen": ("out",), "regrow": ("out",), "regen-evolve": ("out",), "simulate": ("gif",),
-           "view": ("out",), "pick-targets": ("out", "candidates"), "sweep-damage": ("out",)}
+           "view": ("out",), "pick-targets": ("out", "candidates"), "sweep-damage": ("out",),
+           "walk-regrow": ("gif", "out")}
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -199,6 +199,8 @@ def _sum_rows(index, n: int, values: np.ndarray) -> np.ndarray:
     ``np.add.at``)."""
     from scipy.sparse import csr_matrix
 
+    if not len(index):  # nothing to sum (a body of lone voxels has no neighbour pairs)
+        return np.zeros((n,) + values.shape[1:])
     flat = values.reshape(len(index), -1)
     s = csr_matrix((np.ones(len(index)), (index, np.arange(len(index)))), shape=(n, len(index)))
     return np.asarray(s @ flat).reshape((n,) + values.shape[1:])
@@ -428,6 +430,30 @@ def locomotion_gif(path, morphology, pos, times, *, settle_time: float = 0.0, ma
         _draw_skin(ax, v[f], mesh, com[f], half, top, cap, elev, azim)
 
     return _save_gif(path, _render_frames(draw, len(times), size=size, dpi=dpi), fps)
+
+
+def living_gif(path, frames, *, damage_time: float | None = None, settle_time: float = 0.0, fps: int = 15,
+               size=(4.0, 3.0), dpi: int = 80, elev: float = 22.0, azim: float = -62.0, title: str = ""):
+    """A body that changes as it walks (``softregen.walk_regrow``) as an animated GIF: ``frames``
+    a list of {"t", "body" (Z, Y, X), "pos" (voxels, 3) in voxel lengths}, each frame's skin
+    drawn from its own body; the view follows the body. Returns the path."""
+    if not frames:
+        raise ValueError("living_gif needs at least one frame")
+    meshes = [surface_mesh(f["body"], np.asarray(f["pos"])[None]) for f in frames]
+    verts = [m.vertices[0] for m in meshes]
+    com = np.array([v[:, :2].mean(0) if len(v) else np.zeros(2) for v in verts])
+    extent = max(float(np.ptp(v[:, :2], axis=0).max()) if len(v) else 1.0 for v in verts)
+    half = max(5.0, 0.8 * extent)
+    top = max(max((float(v[:, 2].max()) for v in verts if len(v)), default=1.0) + 0.5, 4.0)
+    lead = f"{title}: " if title else ""
+
+    def draw(ax, k):
+        t = frames[k]["t"]
+        state = ("settling" if t < settle_time else
+                 "walking" if damage_time is None or t < damage_time else "regrowing")
+        _draw_skin(ax, verts[k], meshes[k], com[k], half, top, f"{lead}t = {t:.2f} s, {state}", elev, azim)
+
+    return _save_gif(path, _render_frames(draw, len(frames), size=size, dpi=dpi), fps)
 
 
 def regrowth_gif(path, states, labels, *, fps: int = 6, size=(3.6, 3.2), dpi: int = 80, elev: float = 24.0,

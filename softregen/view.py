@@ -189,6 +189,36 @@ def locomotion_figure(morphology, pos, times, *, settle_time: float = 0.0, max_f
     return fig
 
 
+def living_figure(frames, *, damage_time: float | None = None, settle_time: float = 0.0, title: str = "",
+                  frame_ms: int = FRAME_MS):
+    """A body that changes as it walks (``softregen.walk_regrow``): ``frames`` a list of
+    {"t", "body", "pos"} (see ``render.living_gif``), each drawn from its own body, on a
+    checkerboard floor under the whole run, with play/pause and a time slider."""
+    go = _go()
+    if not frames:
+        raise ValueError("living_figure needs at least one frame")
+    meshes = [surface_mesh(f["body"], np.asarray(f["pos"])[None]) for f in frames]
+    allv = np.concatenate([m.vertices[0] for m in meshes if len(m.vertices[0])])
+    lo, hi = allv.min(0) - 1.0, allv.max(0) + 1.0
+    lo[2] = -0.05
+    half = float(max(hi[:2] - lo[:2])) / 2
+    mid = (lo[:2] + hi[:2]) / 2
+    lo[:2], hi[:2] = mid - half, mid + half
+
+    def text(t):
+        state = ("settling" if t < settle_time else
+                 "walking" if damage_time is None or t < damage_time else "regrowing")
+        return (f"{title} · " if title else "") + f"t = {t:.3f} s · {state}"
+
+    names = [str(k) for k in range(len(frames))]
+    figs = [go.Frame(name=names[k], data=[go.Mesh3d(**_mesh_data(m))], traces=[0],
+                     layout=dict(title=dict(text=text(frames[k]["t"])))) for k, m in enumerate(meshes)]
+    fig = go.Figure(data=[_body_trace(meshes[0]), _floor_trace(lo[0], hi[0], lo[1], hi[1])], frames=figs)
+    fig.update_layout(**_layout(text(frames[0]["t"]), _scene(lo, hi)),
+                      **_controls(names, [f"{f['t']:.2f} s" for f in frames], frame_ms))
+    return fig
+
+
 def regrowth_figure(states, labels, *, title: str = "", frame_ms: int = 150, ticks=None):
     """A body changing on its lattice, one morphology per frame (e.g. growth, a cut, regrowth):
     ``states`` (F, Z, Y, X) cell types, ``labels`` one caption per frame (shown above the body),

@@ -286,6 +286,17 @@ def cases(fx: Path) -> list[Case]:
     out += _setting_cases("sweep-damage", sw_ok, [["--trials", "0"], ["--fractions", "1.5"], ["--fractions", "abc"],
                                                   ["--repeat", "repeat:0:sphere:3"], ["--repeat", "bogus"],
                                                   ["--threads", "0"], ["--locomotion-trials", "-1"]])
+    # regrowth while walking: the model it reads, and its settings
+    wr = ["walk-regrow", "{w}/m.pt", "--damage", "left", "--tiny"]
+    out += _file_cases(fx, "walk-regrow", wr, "m.pt", "trained/model.pt")
+    wr_ok = ["walk-regrow", str(fx / "trained" / "model.pt"), "--tiny"]
+    out += _setting_cases("walk-regrow", wr_ok, [["--damage", "left", "--at", "0"], ["--damage", "left", "--at", "nan"],
+                                                 ["--damage", "repeat:2:left"], ["--damage", "bogus"],
+                                                 ["--damage", "cut:left:9"], ["--damage", "left", "--gif", "{w}/x.png"],
+                                                 ["--damage", "left", "--gif", "{w}/none/x.gif"],
+                                                 ["--damage", "left", "--out", "{w}/x.txt"],
+                                                 ["--damage", "left", "--nca-per-cycle", "0"],
+                                                 ["--damage", "left", "--regrow-time", "0"]])
     out += _setting_cases("regrow", rg, [["--damage", "random:1.5"], ["--damage", "sphere:0"],
                                          ["--damage", "cut:middle:3"], ["--damage", "bogus"]])
     # campaigns: the run folders' records they read, and their settings

@@ -1,0 +1,77 @@
+"""softregen.walk_regrow and `softregen walk-regrow`: a robot cut in mid-stride regrows as it walks."""
+
+import json
+
+import numpy as np
+import pytest
+
+from softregen import train
+from softregen.cli import main
+from softregen.nca import load_model
+from softregen.walk_regrow import WalkRegrowConfig, body_piece, recovery_time, walk_regrow
+
+
+@pytest.fixture(scope="module")
+def model_path(tmp_path_factory):
+    return train.tiny_run(tmp_path_factory.mktemp("walk_regrow")) / "model.pt"
+
+
+def test_body_piece_keeps_the_piece_that_walks():
+    grid = np.zeros((1, 1, 7), np.uint8)
+    grid[0, 0, [0, 1, 3, 4, 5]] = 1  # two pieces: 2 voxels and 3
+    walking = np.zeros_like(grid)
+    walking[0, 0, [0, 1, 2]] = 1  # the body that walked held the small piece
+    assert body_piece(grid, walking)[0, 0].tolist() == [1, 1, 0, 0, 0, 0, 0]
+    assert body_piece(grid, np.zeros_like(grid))[0, 0].tolist() == [0, 0, 0, 1, 1, 1, 0]  # none in common: largest
+
+
+def test_recovery_time_is_the_first_window_back_at_the_share():
+    speed = np.array([1.0, 1.0, 0.1, 0.2, 0.95, 0.9, 1.0])
+    assert recovery_time(speed, 1.0, start=2, window=2, share=0.9) == 5  # mean of 0.95 and 0.9
+    assert recovery_time(speed, 1.0, start=2, window=1, share=0.9) == 4
+    assert recovery_time(speed[:4], 1.0, start=2, window=1, share=0.9) is None
+
+
+def test_walk_regrow_is_deterministic_and_consistent(model_path):
+    model, payload = load_model(model_path)
+    cfg = WalkRegrowConfig.tiny()
+    a = walk_regrow(model, payload, ["left", "sphere:2"], cfg)
+    b = walk_regrow(model, payload, ["left", "sphere:2"], cfg)
+    for ra, rb in zip(a["robots"], b["robots"]):
+        assert ra["speed"] == rb["speed"] and ra["similarity"] == rb["similarity"]
+    for r in a["robots"]:
+        assert len(r["speed"]) == a["cycles"]
+        # the first record is the body right after the damage, then one per NCA step
+        assert len(r["similarity"]) == 1 + (a["cycles"] - a["damage_cycle"]) * cfg.nca_per_cycle
+        assert r["similarity"][0] == pytest.approx(r["similarity_damaged"])
+        assert 0 < r["removed_share"] < 1
+        assert r["edits"]["max_link_strain"] <= 0.15
+
+
+def test_the_command_reports_speeds_and_writes_its_views(model_path, tmp_path):
+    gif, html = tmp_path / "walk.gif", tmp_path / "walk.html"
+    out = tmp_path / "out.json"
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc = main(["walk-regrow", str(model_path.parent), "--damage", "left", "--tiny", "--json", "--gif", str(gif),
+                   "--out", str(html)])
+    assert rc == 0
+    res = json.loads(buf.getvalue())
+    out.write_text(buf.getvalue())
+    assert [r["damage"] for r in res["robots"]] == ["left"]
+    assert gif.stat().st_size > 1000 and html.stat().st_size > 1000
+    assert "frames" not in res
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--damage", "repeat:2:left"], "one damage"),
+    (["--damage", "left", "--gif", "x.png"], "must end in .gif"),
+    (["--damage", "left", "--at", "0.05"], "must be > 0.1"),
+])
+def test_the_command_refuses_in_one_line(model_path, argv, message, capsys):
+    assert main(["walk-regrow", str(model_path), "--tiny", *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and "\n" not in err
