@@ -261,6 +261,20 @@ $(REGEN_EVO)/sidev2_%_ff/locomotion.json: | $(EVO)/sidev2_%/best.vxa
 	$(SOFTREGEN) regen-evolve $(firstword $|) --grown-by $(EVO)/sidev2_$*/best_genome.npz --network ff --population 1000 \
 	  --generations $(SIDE_REGEN_GENERATIONS) --damage left --seed 0 --world side --quiet --locomotion --out $(@D)
 
+# --- regrowth while walking (issue 29; notebook fig_regrowth_while_walking) ----------------------
+# Each target grown by its differentiable NCA walks at the paper's 3D settings; at 0.3 s (10
+# cycles after settling) one of the six cuts strikes, and the NCA regrows the body while it
+# walks, one NCA step per quarter actuation cycle for 1.25 s (200 steps, the paper's regrowth).
+# The six cuts walk side by side in one simulation; the GIF shows the left cut.
+WALK_REGROW := data/walk_regrow
+WALK_CUTS := left right top bottom front back
+.PHONY: walk-regrow
+walk-regrow: $(foreach t,$(PAPER_TARGETS),$(WALK_REGROW)/$(t).json)
+$(foreach t,$(PAPER_TARGETS),$(WALK_REGROW)/$(t).json): $(WALK_REGROW)/%.json: | $(REGEN)/%/model.pt
+	mkdir -p $(@D)
+	$(SOFTREGEN) walk-regrow $(firstword $|) $(foreach c,$(WALK_CUTS),--damage $(c)) --at 0.3 --seed 0 \
+	  $(if $(filter $(firstword $(PAPER_TARGETS)),$*),--gif $(@D)/$*_left.gif) --json > $@.tmp && mv $@.tmp $@ || { rm -f $@.tmp; exit 1; }
+
 # --- damage sweeps (issue 28; notebook fig_damage_sweeps) --------------------------------------
 # Regrowth and walking against the share of the body removed (random, chunk, sphere; 0.1-0.9,
 # 20 trials per point, the first 5 simulated) and under 10 rounds of sphere damage, for each

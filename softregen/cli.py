@@ -679,7 +679,9 @@ def _print_walk_regrow(res: dict, name: str) -> None:
               f"({fmt(r.get('after_ratio') and 100 * r['after_ratio'], '{:.0f} %')}), regrown "
               f"{fmt(r.get('speed_regrown'))} ({fmt(r.get('regrown_ratio') and 100 * r['regrown_ratio'], '{:.0f} %')}); "
               f"{walk_regrow.SIMILAR:.0%} similar after {fmt(r.get('time_to_similar'), '{:.3f} s')}, "
-              f"{c['recovered']:.0%} of the speed back after {fmt(r.get('time_to_recover'), '{:.3f} s')}")
+              f"{c['recovered']:.0%} of the speed back for good after {fmt(r.get('time_to_recover'), '{:.3f} s')}; "
+              f"the final body, simulated from rest as the paper does: "
+              f"{fmt(r.get('offline_ratio') and 100 * r['offline_ratio'], '{:.0f} %')} of the grown body's speed")
     head = "cycle   t (s)  " + "  ".join(f"{r['damage'][:12]:>12}" for r in res["robots"])
     print(head + "   (speed per cycle; similarity at the cycle's end after the damage)")
     npc = c["nca_per_cycle"]

@@ -850,6 +850,56 @@ def load_damage_sweeps(scale_name: str | None = None) -> dict:
     return out
 
 
+# --- regrowth while walking (softregen.walk_regrow; notebook fig_regrowth_while_walking) ----------
+
+def _toy_walk_regrow() -> Path:
+    """A toy walk at SCALE=tiny: a toy train-regen model, the six cuts, WalkRegrowConfig.tiny."""
+    from . import cli
+    from .damage import CUTS
+    from .train import tiny_run
+
+    root = scratch_dir("walk_regrow_tiny")
+    out = root / "toy.json"
+    if not out.exists():
+        model = tiny_run(root / "regen") / "model.pt"
+        import contextlib
+        import io
+
+        buf = io.StringIO()
+        with contextlib.redirect_stdout(buf):
+            rc = cli.main(["walk-regrow", str(model), *[a for c in CUTS for a in ("--damage", c)], "--tiny",
+                           "--json", "--gif", str(root / "toy_left.gif")])
+        if rc != 0:
+            raise RuntimeError("the toy walk-regrow run failed")
+        from .provenance import atomic_write_text
+
+        atomic_write_text(out, buf.getvalue())
+    return out
+
+
+def load_walk_regrow(scale_name: str | None = None) -> dict:
+    """The walks with regrowth by target name (``data/walk_regrow/<target>.json``, each with
+    ``paper``, the paper target it stands for, and ``gif``, the left cut's GIF when there is
+    one); at SCALE=tiny one toy walk (``toy``)."""
+    scale_name = scale_name or scale()
+    if scale_name == "tiny":
+        path = _toy_walk_regrow()
+        return {"toy": {**read_json(path, "softregen walk-regrow --json"), "paper": PAPER_TARGETS[0],
+                        "gif": path.parent / "toy_left.gif"}}
+    out = {}
+    for t in evolved_targets():
+        path = data_dir() / "walk_regrow" / f"{t.name}.json"
+        if path.exists():
+            res = read_json(path, "softregen walk-regrow --json (make -f data.mk walk-regrow)")
+            if not isinstance(res, dict) or "robots" not in res:
+                raise CacheError(f"{path}: not a walk-regrow record; rebuild it with: make -f data.mk {path}")
+            gif = path.with_name(f"{t.name}_left.gif")
+            out[t.name] = {**res, "paper": t.paper, "gif": gif if gif.exists() else None}
+    if not out:
+        raise CacheError(f"no walk in {data_dir() / 'walk_regrow'}; make them with: make -f data.mk walk-regrow")
+    return out
+
+
 # --- the side-view world (softregen.sim2d; notebook fig_side_view_2d) -----------------------------
 
 # data/evolution/sidev2_2d_<network>_p<population>_g<generations>_s<seed>: the runs in the world of

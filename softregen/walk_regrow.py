@@ -107,12 +107,24 @@ def _similarity(bodies: np.ndarray, target: np.ndarray) -> np.ndarray:
 
 
 def recovery_time(speed: np.ndarray, before: float, start: int, window: int, share: float) -> int | None:
-    """The first cycle index c >= ``start`` at which the mean speed of cycles c-window+1..c
-    (all after ``start``) reaches ``share`` x ``before``; None if it never does."""
-    for c in range(start + window - 1, len(speed)):
-        if np.mean(speed[c - window + 1:c + 1]) >= share * before:
-            return c
-    return None
+    """The cycle index c >= ``start`` + window - 1 from which on the running mean speed (of each
+    ``window`` cycles ending at c or later, all after ``start``) stays at or above ``share`` x
+    ``before`` to the end of the run: a recovery that lasts, not the flailing of a body just cut
+    (which can move its centre of mass faster than it walked). None if the run ends below it."""
+    means = [np.mean(speed[c - window + 1:c + 1]) for c in range(start + window - 1, len(speed))]
+    ok = np.asarray(means) >= share * before
+    if not len(ok) or not ok[-1]:
+        return None
+    below = np.flatnonzero(~ok)
+    return start + window - 1 + (int(below[-1]) + 1 if len(below) else 0)
+
+
+def tilt(quaternions: np.ndarray) -> float:
+    """Degrees between the world's up and the body's up (the mean of its voxels' turned z axes)."""
+    q = np.asarray(quaternions, float).reshape(-1, 4)
+    w, x, y, z = q.T
+    up = np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], 1).mean(0)
+    return float(np.degrees(np.arccos(np.clip(up[2] / max(np.linalg.norm(up), 1e-12), -1.0, 1.0))))
 
 
 def walk_regrow(model, payload: dict, damages, config: WalkRegrowConfig = WalkRegrowConfig(), *,
@@ -132,7 +144,10 @@ def walk_regrow(model, payload: dict, damages, config: WalkRegrowConfig = WalkRe
     from .sim.layout import pack
     from .sim.live import LiveSim
 
+    from . import provenance
+
     start_wall = time.perf_counter()
+    record = provenance.record(config, config.seed, damages=[str(d) for d in damages])
     target = morphology.validate(payload["target"], name="target")
     kinds = [damage.parse(d) if isinstance(d, str) else d for d in damages]
     if not kinds:
@@ -168,14 +183,14 @@ def walk_regrow(model, payload: dict, damages, config: WalkRegrowConfig = WalkRe
     removed_share = np.zeros(B)
     damaged_sim = np.zeros(B)
 
-    def record(s):
+    def keep_frame(s):
         if every and s % every == 0:
             pos = live.positions()
             t = float(live.time()[0])
             for r in range(B):
                 frames[r].append({"t": t, "body": live.bodies[r].copy(), "pos": pos[r].copy()})
 
-    record(0)
+    keep_frame(0)
     for s in range(n_segments):
         before = live.centre_of_mass()[:, :2]
         live.run(seg)
@@ -202,11 +217,21 @@ def walk_regrow(model, payload: dict, damages, config: WalkRegrowConfig = WalkRe
             nca_t.append(float(live.time()[0]))
             nca_sim.append(_similarity(bodies, target))
             nca_vox.append((bodies > 0).reshape(B, -1).sum(1))
-        record(s + 1)
+        keep_frame(s + 1)
         if progress is not None:
             progress(s + 1, n_segments)
 
     diverged = live.diverged()
+    final = live.state()["voxel"]
+    tilts = [tilt(final[s:s + n, 3:7]) if n else 0.0 for s, n in zip(live.batch.vox_start, live.batch.vox_count)]
+    waiting = live.waiting_links()
+    final_bodies = [b.copy() for b in live.bodies]
+    # the paper's protocol for comparison: the grown body and each final body simulated from
+    # rest (0.55 s: 20 cycles after the settle time)
+    from .metrics import distances
+
+    offline_cycles = (0.55 - base.settle_time) / period
+    offline = np.asarray(distances([body, *final_bodies], replace(base, sim_time=0.55))) / offline_cycles
     cycle_disp = disp.reshape(n_cycles, npc, B, 2).sum(1)  # (cycles, B, 2)
     speed = np.hypot(cycle_disp[..., 0], cycle_disp[..., 1]) / L  # voxel lengths per cycle
     cycle_s = npc * seg * dt
@@ -216,7 +241,9 @@ def walk_regrow(model, payload: dict, damages, config: WalkRegrowConfig = WalkRe
     robots = []
     for r, k in enumerate(kinds):
         row = {"damage": str(k), "diverged": bool(diverged[r]), "removed_share": float(removed_share[r]),
-               "similarity_damaged": float(damaged_sim[r]), "edits": edits[r],
+               "similarity_damaged": float(damaged_sim[r]), "edits": {**edits[r], "waiting_links": waiting[r]},
+               "tilt_final": tilts[r], "final_body": final_bodies[r].tolist(),
+               "speed_offline": float(offline[1 + r]),
                "speed": speed[:, r].tolist(), "similarity": nca_sim[:, r].tolist(),
                "voxels": nca_vox[:, r].astype(int).tolist()}
         if not diverged[r]:
@@ -229,16 +256,18 @@ def walk_regrow(model, payload: dict, damages, config: WalkRegrowConfig = WalkRe
             row.update(speed_before=before, speed_after=after, speed_regrown=regrown,
                        after_ratio=after / before if before > 0 else None,
                        regrown_ratio=regrown / before if before > 0 else None,
+                       offline_ratio=float(offline[1 + r] / offline[0]) if offline[0] > 0 else None,
                        similarity_final=float(nca_sim[-1, r]),
                        time_to_similar=(nca_t[hit99[0]] - t_damage) if len(hit99) else None,
                        time_to_recover=((back + 1) * cycle_s - t_damage) if back is not None else None)
         robots.append(row)
     out = {"config": config.to_dict(), "target_voxels": int((target > 0).sum()),
            "similarity_grown": float(_similarity(body[None], target)[0]), "grown": body.tolist(),
+           "speed_offline_grown": float(offline[0]),
            "dt": dt, "steps_per_nca_step": seg, "cycle_s": cycle_s, "cycles": n_cycles,
            "damage_cycle": damage_cycle, "damage_time": t_damage, "sim_time": n_segments * seg * dt,
            "nca_times": nca_t, "cycle_end": ((np.arange(n_cycles) + 1) * cycle_s).tolist(),
-           "robots": robots, "wall_s": time.perf_counter() - start_wall}
+           "robots": robots, "wall_s": time.perf_counter() - start_wall, "provenance": record}
     if every:
         out["frames"] = frames
     return out
@@ -256,6 +285,8 @@ def summary_table(result: dict, target: str = ""):
                      "regrown": r.get("speed_regrown"),
                      "just after %": None if r.get("after_ratio") is None else 100 * r["after_ratio"],
                      "regrown %": None if r.get("regrown_ratio") is None else 100 * r["regrown_ratio"],
+                     "off-line regrown %": None if r.get("offline_ratio") is None else 100 * r["offline_ratio"],
+                     "tilt, deg": r.get("tilt_final"), "waiting links": r["edits"].get("waiting_links"),
                      "to 99 % similar, s": r.get("time_to_similar"),
                      "to 90 % speed, s": r.get("time_to_recover"), "diverged": r["diverged"]})
     return pd.DataFrame(rows)

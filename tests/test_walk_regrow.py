@@ -8,7 +8,7 @@ import pytest
 from softregen import train
 from softregen.cli import main
 from softregen.nca import load_model
-from softregen.walk_regrow import WalkRegrowConfig, body_piece, recovery_time, walk_regrow
+from softregen.walk_regrow import WalkRegrowConfig, body_piece, recovery_time, tilt, walk_regrow
 
 
 @pytest.fixture(scope="module")
@@ -25,11 +25,19 @@ def test_body_piece_keeps_the_piece_that_walks():
     assert body_piece(grid, np.zeros_like(grid))[0, 0].tolist() == [0, 0, 0, 1, 1, 1, 0]  # none in common: largest
 
 
-def test_recovery_time_is_the_first_window_back_at_the_share():
-    speed = np.array([1.0, 1.0, 0.1, 0.2, 0.95, 0.9, 1.0])
-    assert recovery_time(speed, 1.0, start=2, window=2, share=0.9) == 5  # mean of 0.95 and 0.9
+def test_recovery_time_is_when_the_speed_comes_back_for_good():
+    speed = np.array([1.0, 1.0, 1.5, 0.2, 0.95, 0.9, 1.0])  # flails after the cut (1.5), drops, comes back
     assert recovery_time(speed, 1.0, start=2, window=1, share=0.9) == 4
-    assert recovery_time(speed[:4], 1.0, start=2, window=1, share=0.9) is None
+    assert recovery_time(speed, 1.0, start=2, window=2, share=0.9) == 5  # means 0.85, 0.575, 0.925, 0.95
+    assert recovery_time(speed[:4], 1.0, start=2, window=1, share=0.9) is None  # ends below
+    assert recovery_time(np.ones(6), 1.0, start=2, window=2, share=0.9) == 3  # never dropped
+
+
+def test_tilt_of_a_body_on_its_side():
+    upright = np.tile([1.0, 0, 0, 0], (4, 1))
+    on_side = np.tile([np.cos(np.pi / 4), np.sin(np.pi / 4), 0, 0], (4, 1))  # 90 degrees about x
+    assert tilt(upright) == pytest.approx(0.0, abs=1e-9)
+    assert tilt(on_side) == pytest.approx(90.0)
 
 
 def test_walk_regrow_is_deterministic_and_consistent(model_path):

@@ -41,12 +41,15 @@ simulation:
 - the self-collision lists are rebuilt; each robot keeps its time step (the smaller of its
   first body's and its current one's, so that a stiffer body never steps past its stable step).
 
-``LiveSim`` builds an engine of its own, with room for every robot's whole grid, so other
-``simulate`` calls in the same process neither disturb it nor are disturbed.
+A ``LiveSim`` holds an engine of its own while it lives, with room for every robot's whole
+grid, so other ``simulate`` calls (and other LiveSims) in the same process neither disturb it
+nor are disturbed; engines go back to a pool for later LiveSims, so that their kernels
+compile once per process.
 """
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -75,6 +78,7 @@ def _quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     return v + w * t + np.cross(u, t)
 
 
+_FREE: dict = {}  # capacity -> engines no LiveSim holds (each LiveSim holds one of its own while it lives)
 JOIN_STRAIN = 0.15  # a link forms only when its voxels are within 15 % of its rest length (muscles strain 14 %)
 RELAX_SWEEPS = 10  # sweeps that share out the misfit of new voxels closing loops of new links
 
@@ -138,6 +142,8 @@ class LiveSim:
 
     def __init__(self, morphologies, config: SimConfig | None = None, *, driver: str | None = None):
         from .api import DRIVERS, _STATE, capacity, init_taichi
+
+        init_taichi()  # before taichi is imported: it keeps stdout clean
         from .kernels import Engine, load
 
         self.config = config or SimConfig.paper_3d()
@@ -148,17 +154,26 @@ class LiveSim:
             raise MorphologyError("LiveSim needs at least one body")
         self.shapes = [m.shape for m in self.bodies]
         self.grid = np.max(np.array(self.shapes), axis=0)  # (Z, Y, X) for the cell keys
-        init_taichi()
         self.wide = (driver or ("robot" if _STATE["arch"] == "cpu" else "batch")) == "batch"
         self.batch = pack(self.bodies, self.config)
         if not self.batch.n_voxels:
             raise MorphologyError("LiveSim needs at least one voxel")
         self.dt = self.batch.dt.copy()
         whole = sum(int(np.prod(s)) for s in self.shapes)  # room for every grid full
-        self.engine = Engine(*capacity(len(self.bodies), whole, self.config.precision)[1:],
-                             precision=self.config.precision)
+        key = capacity(len(self.bodies), whole, self.config.precision)
+        free = _FREE.setdefault(key, [])
+        self.engine = free.pop() if free else Engine(*key[1:], precision=key[0])
+        weakref.finalize(self, free.append, self.engine)  # back to the pool when this LiveSim is gone
         self._load = load
         load(self.engine, self.batch, self.config)
+        compiled = self.engine.__dict__.setdefault("compiled", set())
+        if self.wide not in compiled:  # compile the stepping kernel now, not in the first segment
+            if self.wide:  # one step, then the batch again from the start
+                self.engine.step()
+                load(self.engine, self.batch, self.config)
+            else:
+                self.engine.run(0)
+            compiled.add(self.wide)
         self.pending: set = set()  # keys (voxel 1's key * 3 + axis) of links waiting to form
         self._mass = material_table(self.config)[:, 6]
         self._inertia = material_table(self.config)[:, 7]
@@ -257,11 +272,12 @@ class LiveSim:
         if not changed.any() and not force:
             if not self.pending:
                 return [Edit(0, 0, 0, 0, 0.0) for _ in new]
+            unchanged = [Edit(0, 0, 0, 0, 0.0, waiting_links=n) for n in self.waiting_links()]
             # the same bodies: does a waiting link meet its rest length now?
             st_v = self._voxel_state()
             ready = self._joinable(self.pending, old_keys, st_v)
             if not ready:
-                return [Edit(0, 0, 0, 0, 0.0) for _ in new]
+                return unchanged
             changed[np.unique(np.array(sorted(ready)) // 3 // self._cells)] = True
         st = self.state()
 
@@ -342,11 +358,15 @@ class LiveSim:
             report.append(Edit(removed=n_old - int(both.sum()), added=n_new - int(both.sum()), retyped=retyped,
                                new_links=int(mine.sum()),
                                max_link_strain=float(made_strain[mine].max()) if mine.any() else 0.0,
-                               waiting_links=sum(1 for k in pending if k // 3 // self._cells == r)))
+                               waiting_links=self.waiting_links()[r]))
         self.batch, self.bodies = nb, [m.copy() for m in new]
         return report
 
     # -- links that wait to form ------------------------------------------------------------------
+
+    def waiting_links(self) -> list[int]:
+        """Per robot, the face neighbours not linked (yet): too far from rest length when placed."""
+        return np.bincount([k // 3 // self._cells for k in self.pending], minlength=self.n_robots).tolist()
 
     @property
     def _cells(self) -> int:
