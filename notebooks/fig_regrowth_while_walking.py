@@ -34,8 +34,6 @@ from softregen import paper
 SCALE = paper.scale()
 
 # %%
-import shutil
-
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
@@ -102,16 +100,15 @@ table
 # %% [markdown]
 # ## A robot healing in mid-stride
 #
-# The first target's walk after the left cut (two frames per cycle): walking, the cut, and the
-# body regrowing while it goes. `softregen walk-regrow MODEL --damage left --out walk.html`
+# The first target's walk after the left cut (80 frames over the run): walking, the cut, and the
+# body regrowing while it goes; the GIF is written by the walk itself, beside its record. `softregen walk-regrow MODEL --damage left --out walk.html`
 # writes the same as an interactive view.
 
 # %%
 name, w = next(iter(walks.items()))
-if w.get("gif") is not None and w["gif"].exists():
-    out = paper.figures_dir() / "fig_regrowth_while_walking.gif"
-    shutil.copyfile(w["gif"], out)
-    display(Image(filename=str(out)))
+if w.get("gif") is not None and w["gif"].exists():  # made with the walk (data/walk_regrow/<target>_left.gif)
+    print(w["gif"])
+    display(Image(filename=str(w["gif"])))
 
 # %% [markdown]
 # ## Reading

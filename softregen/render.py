@@ -432,13 +432,17 @@ def locomotion_gif(path, morphology, pos, times, *, settle_time: float = 0.0, ma
     return _save_gif(path, _render_frames(draw, len(times), size=size, dpi=dpi), fps)
 
 
-def living_gif(path, frames, *, damage_time: float | None = None, settle_time: float = 0.0, fps: int = 15,
-               size=(4.0, 3.0), dpi: int = 80, elev: float = 22.0, azim: float = -62.0, title: str = ""):
+def living_gif(path, frames, *, damage_time: float | None = None, settle_time: float = 0.0, max_frames: int = 80,
+               fps: int = 12, size=(4.0, 3.0), dpi: int = 80, elev: float = 22.0, azim: float = -62.0,
+               title: str = ""):
     """A body that changes as it walks (``softregen.walk_regrow``) as an animated GIF: ``frames``
     a list of {"t", "body" (Z, Y, X), "pos" (voxels, 3) in voxel lengths}, each frame's skin
-    drawn from its own body; the view follows the body. Returns the path."""
+    drawn from its own body, thinned to ``max_frames`` evenly in time; the view follows the
+    body. Returns the path."""
     if not frames:
         raise ValueError("living_gif needs at least one frame")
+    frames = [frames[k] for k in pick_frames([f["t"] for f in frames], max_frames, settle_time=settle_time,
+                                              settle_frames=2)]
     meshes = [surface_mesh(f["body"], np.asarray(f["pos"])[None]) for f in frames]
     verts = [m.vertices[0] for m in meshes]
     com = np.array([v[:, :2].mean(0) if len(v) else np.zeros(2) for v in verts])

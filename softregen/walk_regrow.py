@@ -181,6 +181,7 @@ def walk_regrow(model, payload: dict, damages, config: WalkRegrowConfig = WalkRe
     edits = [dict(added=0, removed=0, retyped=0, new_links=0, max_link_strain=0.0) for _ in range(B)]
     frames = [[] for _ in range(B)]
     removed_share = np.zeros(B)
+    tilt_before = [0.0] * B
     damaged_sim = np.zeros(B)
 
     def keep_frame(s):
@@ -197,6 +198,8 @@ def walk_regrow(model, payload: dict, damages, config: WalkRegrowConfig = WalkRe
         disp[s] = live.centre_of_mass()[:, :2] - before
         bodies = None
         if s + 1 == damage_cycle * npc:
+            v = live.state()["voxel"]
+            tilt_before = [tilt(v[a:a + n, 3:7]) for a, n in zip(live.batch.vox_start, live.batch.vox_count)]
             rng = [np.random.default_rng([int(config.seed), 7, r]) for r in range(B)]
             masks = np.stack([k.mask(body, rng[r]) for r, k in enumerate(kinds)])
             hit = (body[None] > 0) & masks
@@ -242,7 +245,7 @@ def walk_regrow(model, payload: dict, damages, config: WalkRegrowConfig = WalkRe
     for r, k in enumerate(kinds):
         row = {"damage": str(k), "diverged": bool(diverged[r]), "removed_share": float(removed_share[r]),
                "similarity_damaged": float(damaged_sim[r]), "edits": {**edits[r], "waiting_links": waiting[r]},
-               "tilt_final": tilts[r], "final_body": final_bodies[r].tolist(),
+               "tilt_before": tilt_before[r], "tilt_final": tilts[r], "final_body": final_bodies[r].tolist(),
                "speed_offline": float(offline[1 + r]),
                "speed": speed[:, r].tolist(), "similarity": nca_sim[:, r].tolist(),
                "voxels": nca_vox[:, r].astype(int).tolist()}
@@ -286,7 +289,8 @@ def summary_table(result: dict, target: str = ""):
                      "just after %": None if r.get("after_ratio") is None else 100 * r["after_ratio"],
                      "regrown %": None if r.get("regrown_ratio") is None else 100 * r["regrown_ratio"],
                      "off-line regrown %": None if r.get("offline_ratio") is None else 100 * r["offline_ratio"],
-                     "tilt, deg": r.get("tilt_final"), "waiting links": r["edits"].get("waiting_links"),
+                     "tilt before, deg": r.get("tilt_before"), "tilt, deg": r.get("tilt_final"),
+                     "waiting links": r["edits"].get("waiting_links"),
                      "to 99 % similar, s": r.get("time_to_similar"),
                      "to 90 % speed, s": r.get("time_to_recover"), "diverged": r["diverged"]})
     return pd.DataFrame(rows)

@@ -46,6 +46,7 @@ PAPER_ORDER = (
     "fig_sim_fidelity",            # beyond the paper: the simulator against Voxelyze
     "fig_side_view_2d",            # beyond the paper: 2D walkers seen from the side (softregen.sim2d)
     "fig_damage_sweeps",           # beyond the paper: regrowth against the share of the body removed
+    "fig_regrowth_while_walking",  # beyond the paper: a robot cut in mid-stride regrows as it walks
 )
 
 class PageError(ValueError):
