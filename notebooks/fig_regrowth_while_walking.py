@@ -113,6 +113,22 @@ if w.get("gif") is not None and w["gif"].exists():  # made with the walk (data/w
 # %% [markdown]
 # ## Reading
 #
+# What this adds to the paper: the paper shows that a cut body regrows (Table 3) and that the
+# regrown body, simulated from rest, walks again (Table 2). It does not ask whether a robot can
+# heal while it lives. The cached walks (seed 0) say that the **body** heals just as fast in
+# mid-stride: after every cut of every target the NCA's body is 99 % like the target again
+# 0.15-0.20 s (6-8 cycles, 24-32 NCA steps) after the cut, and the final bodies, simulated from
+# rest as the paper does, walk 90-103 % as far as the grown ones. The **robot** does not always
+# heal: a biped or tripod cut in half loses its balance within 0.1-0.2 s, before the regrowth
+# is through, and a regrown body lying on its side does not get up. 11 of the 12 biped and
+# tripod walks end tilted 52-106 degrees (from 3-16 degrees before the cut) at 2-64 % of their
+# speed; the tripod after its left cut stays upright and walks 98 % as fast. The multiped,
+# which tips onto its side in its first cycles and walks that way (72 degrees before the cut),
+# has no balance to lose: it walks 75-117 % as fast once regrown, its speed back at 90 % for
+# good 0.30-1.20 s after the cut for 5 of 6 cuts. Regrowth in the paper's sense is solved by
+# its NCAs; recovery while walking also needs a body that stays on its feet while it heals, or
+# a controller that stands it up again: neither is in the paper's robots.
+#
 # `reading` states what the loaded walks show, target by target.
 
 # %%
