@@ -4,8 +4,10 @@
 
 Prints, for the target's grown body over the same simulated time (the paper's 3D settings):
 (a) ``simulate``, today's engine; (b) ``LiveSim`` stepping the unchanged body in segments of
-one NCA step (no edits: the hand-on is never taken; the build of its own engine is timed apart); (c) ``walk_regrow`` with a left cut at
-0.3 s and one NCA step per quarter cycle. With ``--baseline-src DIR`` (a checkout of the code
+one NCA step (no edits: the hand-on is never taken; the build of its own engine is timed apart),
+and (b') in segments of one actuation cycle; (c) ``walk_regrow`` with a left cut at
+0.3 s and one NCA step per quarter cycle. The three are timed in turn, ``--repeats`` times; the
+best of each is printed, and the median over the rounds of each against (a). With ``--baseline-src DIR`` (a checkout of the code
 before issue 29, e.g. ``git worktree add /tmp/before 6ee28e7``), ``simulate`` of that code times
 the same body in a subprocess, alternating with today's, so that the engine's own speed is
 compared. Times are the best of ``--repeats``, after a warm-up call that compiles the kernels.
@@ -26,11 +28,14 @@ import numpy as np
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--target", default="biped")
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--baseline-src", metavar="DIR", help="a source tree whose simulate is timed as well")
     ap.add_argument("--regrow-time", type=float, default=1.25, help="s of walking after the cut (default 1.25)")
     args = ap.parse_args()
 
+    import torch
+
+    torch.set_num_threads(1)  # as the CLI does: idle torch threads would spin beside the simulator's
     from softregen.nca import grow, load_model, types
     from softregen.sim import SimConfig, simulate
     from softregen.sim.live import LiveSim
@@ -52,9 +57,17 @@ def main() -> None:
         t = time.perf_counter()
         ls = LiveSim([body], sim)  # builds (compiles) an engine of its own: timed apart
         built["s"] = time.perf_counter() - t
-        while ls.active().any():
+        for _ in range(res["cycles"] * cfg.nca_per_cycle):  # what a walk does per NCA step, without the NCA
             ls.run(seg)
+            ls.centre_of_mass()
             ls.edit(ls.bodies)  # unchanged: returns at once
+        return ls
+
+    def live_cycles():
+        ls = LiveSim([body], sim)
+        for _ in range(res["cycles"]):  # one segment per actuation cycle
+            ls.run(seg * cfg.nca_per_cycle)
+            ls.centre_of_mass()
         return ls
 
     def regrow():
@@ -73,18 +86,24 @@ def main() -> None:
             env = dict(os.environ, PYTHONPATH=os.path.abspath(src))
             out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
             times[name] = float(out.stdout.strip().splitlines()[-1])
-    for name, fn in (("simulate", plain), ("LiveSim, unchanged", live), ("walk-regrow, left cut", regrow)):
-        best = np.inf
-        for _ in range(args.repeats):
+    runs = {"simulate": plain, "LiveSim, unchanged": live, "LiveSim, unchanged, cycles": live_cycles,
+            "walk-regrow, left cut": regrow}
+    took = {name: [] for name in runs}
+    for _ in range(args.repeats):  # the variants in turn, so that a slow spell hits them alike
+        for name, fn in runs.items():
             t = time.perf_counter()
             fn()
-            best = min(best, time.perf_counter() - t - (built.get("s", 0.0) if fn is live else 0.0))
-        times[name] = best
+            took[name].append(time.perf_counter() - t - (built.get("s", 0.0) if fn is live else 0.0))
+    for name, ts in took.items():
+        times[name] = min(ts)
+    ratio = {k: np.median(np.array(took[k]) / np.array(took["simulate"])) for k in took}
     base = times["simulate"]
     print(f"{args.target}: {int((body > 0).sum())} voxels, {res['sim_time']:.3f} s simulated, one NCA step every "
           f"{seg} steps")
     for name, t in times.items():
         print(f"  {name:24s} {t:7.2f} s   {t / base:5.3f}x of simulate")
+    for k in ("LiveSim, unchanged", "LiveSim, unchanged, cycles", "walk-regrow, left cut"):
+        print(f"  {k} / simulate, median over the {args.repeats} rounds timed in turn: {ratio[k]:.3f}")
     print(f"  (LiveSim's own engine took {built['s']:.2f} s to build, not counted above; walk-regrow includes it)")
 
 

@@ -192,10 +192,12 @@ def walk_regrow(model, payload: dict, damages, config: WalkRegrowConfig = WalkRe
                 frames[r].append({"t": t, "body": live.bodies[r].copy(), "pos": pos[r].copy()})
 
     keep_frame(0)
+    before = live.centre_of_mass()[:, :2]
     for s in range(n_segments):
-        before = live.centre_of_mass()[:, :2]
         live.run(seg)
-        disp[s] = live.centre_of_mass()[:, :2] - before
+        after = live.centre_of_mass()[:, :2]
+        disp[s] = after - before
+        before = after
         bodies = None
         if s + 1 == damage_cycle * npc:
             v = live.state()["voxel"]
@@ -217,6 +219,7 @@ def walk_regrow(model, payload: dict, damages, config: WalkRegrowConfig = WalkRe
                 for k in ("added", "removed", "retyped", "new_links"):
                     edits[r][k] += getattr(e, k)
                 edits[r]["max_link_strain"] = max(edits[r]["max_link_strain"], e.max_link_strain)
+            before = live.centre_of_mass()[:, :2]  # an edit moves the centre of mass: not travel
             nca_t.append(float(live.time()[0]))
             nca_sim.append(_similarity(bodies, target))
             nca_vox.append((bodies > 0).reshape(B, -1).sum(1))

@@ -260,6 +260,10 @@ class LiveSim:
         counts as a change); if nothing changes, nothing is reloaded, unless ``force``: then
         the state is handed on all the same, and every robot's contact lists are rebuilt (the
         check that a hand-on loses nothing)."""
+        if (not force and not self.pending and len(morphologies) == self.n_robots
+                and all(isinstance(m, np.ndarray) and m.dtype == b.dtype and np.array_equal(m, b)
+                        for m, b in zip(morphologies, self.bodies))):
+            return [Edit(0, 0, 0, 0, 0.0) for _ in self.bodies]  # the same bodies: nothing to do
         new = validate_batch(morphologies)
         if len(new) != self.n_robots:
             raise MorphologyError(f"edit got {len(new)} bodies for {self.n_robots} robots")
