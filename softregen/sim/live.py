@@ -13,7 +13,9 @@ lattice cell, places the new voxels, and loads it all into the engine again
 (``Engine.set_state``). The alternative, voxel slots with an active flag inside the step
 kernels, would put a test in the innermost loops of every simulation the package runs; the
 hand-on leaves them as they are, so a body that never changes steps bit for bit as in
-``simulate``, at its speed, and the cost of a change is paid only when a body changes.
+``simulate``, at its speed (``bench/walk_regrow_speed.py``: 0.98x in segments of one actuation
+cycle, 1.08x in quarter-cycle segments, the cost of handing back to Python so often), and the
+cost of a change is paid only when a body changes.
 
 What an edit does, as Voxelyze does when a voxel is added to or taken from a running
 simulation:
