@@ -682,9 +682,19 @@ def _print_walk_regrow(res: dict, name: str) -> None:
               f"{c['recovered']:.0%} of the speed back for good after {fmt(r.get('time_to_recover'), '{:.3f} s')}; "
               f"the final body, simulated from rest as the paper does: "
               f"{fmt(r.get('offline_ratio') and 100 * r['offline_ratio'], '{:.0f} %')} of the grown body's speed")
+    npc = c["nca_per_cycle"]
+    if len(res["robots"]) == 1:  # one robot: its similarity after every NCA step of the cycle
+        r = res["robots"][0]
+        print("cycle   t (s)  speed  similarity after each NCA step (the first: the cut)")
+        for k, t in enumerate(res["cycle_end"]):
+            j = (k + 1 - res["damage_cycle"]) * npc
+            steps = r["similarity"][max(0, j - npc + 1):j + 1] if j >= 0 else []
+            mark = " <- damage" if k + 1 == res["damage_cycle"] else ""
+            print(f"{k + 1:5d}  {t:6.3f}  {r['speed'][k]:5.2f}  " + " ".join(f"{100 * v:5.1f}%" for v in steps) + mark)
+        print()
+        return
     head = "cycle   t (s)  " + "  ".join(f"{r['damage'][:12]:>12}" for r in res["robots"])
     print(head + "   (speed per cycle; similarity at the cycle's end after the damage)")
-    npc = c["nca_per_cycle"]
     for k, t in enumerate(res["cycle_end"]):
         cells = []
         for r in res["robots"]:
