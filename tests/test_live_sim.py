@@ -98,6 +98,26 @@ def test_adding_a_voxel_keeps_the_velocity_of_a_moving_body():
     assert np.allclose(momentum, np.asarray(v0) * 1e-3 * np.count_nonzero(grown), rtol=1e-12)
 
 
+def test_a_voxel_joined_to_nothing_is_placed_on_the_lattice_and_moves_with_the_body():
+    body = _body()
+    v0 = (0.02, 0.0, 0.0)
+    cfg = SimConfig.paper_3d(sim_time=0.05, gravity_enabled=False, floor_enabled=False, actuation_enabled=False,
+                             slow_damping=0.0, initial_velocity=v0)
+    grid = np.zeros((4, 4, 4), np.uint8)
+    grid[:3] = body
+    live = LiveSim([grid], cfg)
+    live.run(100)
+    lone = grid.copy()
+    lone[3, 3, 3] = 1  # two layers above the body's corner voxel (1, 3, 3): no face neighbour
+    rep = live.edit([lone])[0]
+    assert rep.added == 1 and rep.new_links == 0
+    pos, vel = live.positions()[0], live.velocities()[0]
+    # raster order: the lone voxel is last; the nearest voxel on the lattice is (z, y, x) = (1, 3, 3)
+    corner = int(np.flatnonzero((np.argwhere(lone > 0) == (1, 3, 3)).all(1))[0])
+    assert np.allclose(pos[-1] - pos[corner], (0.0, 0.0, 2.0), atol=1e-9)  # voxel lengths, unturned body
+    assert np.allclose(vel[-1], v0, atol=1e-12)
+
+
 def test_refilling_a_cut_at_rest_makes_every_link_near_its_rest_length():
     body = np.ones((3, 5, 5), np.uint8)
     body[0, :, 2] = 3
