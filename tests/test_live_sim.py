@@ -3,7 +3,8 @@
 - a body that never changes steps bit for bit as in ``simulate``, and a hand-on of the whole
   state loses nothing (bit-identical with self-collision off; a robot whose batch-mate changes
   keeps its trajectory exactly, contacts included);
-- adding a voxel to a body in uniform motion keeps the body's velocity (momentum per mass);
+- adding a voxel to a body in uniform motion keeps the body's velocity (momentum per mass), a
+  voxel joined to nothing included (placed on the lattice from its nearest voxel);
 - a link is made only within JOIN_STRAIN of its rest length, and refilling a cut at rest makes
   every link within 1 % of it;
 - 200 insertions, one at a time, under gravity and actuation: nothing diverges;
