@@ -51,32 +51,37 @@ CUT_COLOURS = dict(zip(("left", "right", "top", "bottom", "front", "back"),
 # One panel per target; one line per cut (its speed per cycle), the grey band the speed before
 # the damage (its mean over the cycles of walking, dashed, and 90 % of it, dotted). The vertical
 # line is the damage; each cut's marker on the time axis is the moment its body is 99 % like the
-# target again (the paper's similarity, over the whole grid). Below, the similarity per NCA step.
+# target again (the paper's similarity, over the whole grid). Below, the similarity per NCA step,
+# and the body's tilt at each cycle's end (degrees between the world's up and the mean of its
+# voxels' up axes: 90 is a body on its side).
 
 # %%
-fig, axes = plt.subplots(2, len(walks), figsize=(5.4 * len(walks), 6.8), squeeze=False, sharex="col",
-                         gridspec_kw=dict(height_ratios=(2.2, 1)))
+fig, axes = plt.subplots(3, len(walks), figsize=(5.4 * len(walks), 8.6), squeeze=False, sharex="col",
+                         gridspec_kw=dict(height_ratios=(2.2, 1, 1)))
 for col, (name, w) in enumerate(walks.items()):
-    ax, axs = axes[0, col], axes[1, col]
+    ax, axs, axt = axes[0, col], axes[1, col], axes[2, col]
     t = np.asarray(w["cycle_end"])
     for r in w["robots"]:
         c = CUT_COLOURS.get(r["damage"], "k")
         ax.plot(t, r["speed"], color=c, lw=1.3, label=r["damage"])
         ts = np.asarray(w["nca_times"])
         axs.plot(ts, 100 * np.asarray(r["similarity"]), color=c, lw=1.1)
+        axt.plot(t, r["tilt"], color=c, lw=1.1)
         if r.get("time_to_similar") is not None:
             ax.plot(w["damage_time"] + r["time_to_similar"], 0, marker="^", color=c, ms=7, clip_on=False)
     before = np.mean([r["speed_before"] for r in w["robots"] if not r["diverged"]])
     ax.axhline(before, color="0.4", ls="--", lw=1)
     ax.axhline(0.9 * before, color="0.4", ls=":", lw=1)
-    for a in (ax, axs):
+    for a in (ax, axs, axt):
         a.axvline(w["damage_time"], color="k", lw=1)
     ax.set_title(f"{name} ({w['paper']})" if name != "toy" else "toy model")
     ax.set_ylabel("speed (voxel lengths per cycle)")
     ax.set_ylim(bottom=0)
     axs.set_ylabel("similarity (%)")
     axs.axhline(99, color="0.6", lw=0.8)
-    axs.set_xlabel("time (s)")
+    axt.set_ylabel("tilt (degrees)")
+    axt.set_ylim(0, 180)
+    axt.set_xlabel("time (s)")
 axes[0, 0].legend(title="cut", fontsize=8, ncol=2)
 fig.tight_layout()
 paper.save_figure(fig, "fig_regrowth_while_walking")
@@ -87,9 +92,12 @@ plt.show()
 #
 # Per target and cut: the speed before the damage (mean over the cycles from the third to the
 # damage), just after it (the first two cycles) and once regrown (the last ten cycles), in voxel
-# lengths per cycle and as a share of the speed before; the time after the damage at which the
-# body is 99 % like its target again, and at which the mean speed over four cycles is back at
-# 90 % of the speed before (blank: not within the run).
+# lengths per cycle and as a share of the speed before; the final body simulated from rest, as
+# the paper does, against the grown body; the tilt before the damage and at the end, and when
+# the body fell (45 degrees off its tilt at the damage); the links still waiting to form at the
+# end; the time after the damage at which the body is 99 % like its target again, and after
+# which the mean speed over four cycles stays at 90 % of the speed before (blank: not within the
+# run).
 
 # %%
 table = pd.concat([walk_regrow.summary_table(w, name) for name, w in walks.items()], ignore_index=True)

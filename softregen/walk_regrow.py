@@ -119,6 +119,18 @@ def recovery_time(speed: np.ndarray, before: float, start: int, window: int, sha
     return start + window - 1 + (int(below[-1]) + 1 if len(below) else 0)
 
 
+FALLEN = 45.0  # degrees of tilt beyond the body's tilt before the damage that count as a fall
+
+
+def fall_time(tilts, before: float, damage_cycle: int, cycle_s: float) -> float | None:
+    """Seconds after the damage to the end of the first cycle whose tilt is more than FALLEN
+    degrees from ``before`` (the tilt at the damage); None if it never is."""
+    for c in range(damage_cycle, len(tilts)):
+        if abs(tilts[c] - before) > FALLEN:
+            return (c + 1 - damage_cycle) * cycle_s
+    return None
+
+
 def tilt(quaternions: np.ndarray) -> float:
     """Degrees between the world's up and the body's up (the mean of its voxels' turned z axes)."""
     q = np.asarray(quaternions, float).reshape(-1, 4)
@@ -182,6 +194,7 @@ def walk_regrow(model, payload: dict, damages, config: WalkRegrowConfig = WalkRe
     frames = [[] for _ in range(B)]
     removed_share = np.zeros(B)
     tilt_before = [0.0] * B
+    cycle_tilt = []  # per cycle, per robot: degrees from upright
     damaged_sim = np.zeros(B)
 
     def keep_frame(s):
@@ -223,6 +236,10 @@ def walk_regrow(model, payload: dict, damages, config: WalkRegrowConfig = WalkRe
             nca_t.append(float(live.time()[0]))
             nca_sim.append(_similarity(bodies, target))
             nca_vox.append((bodies > 0).reshape(B, -1).sum(1))
+        if (s + 1) % npc == 0:  # the body's tilt at each cycle's end
+            v = live.state()["voxel"]
+            cycle_tilt.append([tilt(v[a:a + n, 3:7]) if n else 0.0
+                               for a, n in zip(live.batch.vox_start, live.batch.vox_count)])
         keep_frame(s + 1)
         if progress is not None:
             progress(s + 1, n_segments)
@@ -251,7 +268,8 @@ def walk_regrow(model, payload: dict, damages, config: WalkRegrowConfig = WalkRe
                "tilt_before": tilt_before[r], "tilt_final": tilts[r], "final_body": final_bodies[r].tolist(),
                "speed_offline": float(offline[1 + r]),
                "speed": speed[:, r].tolist(), "similarity": nca_sim[:, r].tolist(),
-               "voxels": nca_vox[:, r].astype(int).tolist()}
+               "voxels": nca_vox[:, r].astype(int).tolist(),
+               "tilt": [float(c[r]) for c in cycle_tilt]}
         if not diverged[r]:
             v = speed[:, r]
             before = float(np.mean(v[SETTLE_CYCLES:damage_cycle]))
@@ -265,7 +283,8 @@ def walk_regrow(model, payload: dict, damages, config: WalkRegrowConfig = WalkRe
                        offline_ratio=float(offline[1 + r] / offline[0]) if offline[0] > 0 else None,
                        similarity_final=float(nca_sim[-1, r]),
                        time_to_similar=(nca_t[hit99[0]] - t_damage) if len(hit99) else None,
-                       time_to_recover=((back + 1) * cycle_s - t_damage) if back is not None else None)
+                       time_to_recover=((back + 1) * cycle_s - t_damage) if back is not None else None,
+                       time_to_fall=fall_time([c[r] for c in cycle_tilt], tilt_before[r], damage_cycle, cycle_s))
         robots.append(row)
     out = {"config": config.to_dict(), "target_voxels": int((target > 0).sum()),
            "similarity_grown": float(_similarity(body[None], target)[0]), "grown": body.tolist(),
@@ -293,6 +312,7 @@ def summary_table(result: dict, target: str = ""):
                      "regrown %": None if r.get("regrown_ratio") is None else 100 * r["regrown_ratio"],
                      "off-line regrown %": None if r.get("offline_ratio") is None else 100 * r["offline_ratio"],
                      "tilt before, deg": r.get("tilt_before"), "tilt, deg": r.get("tilt_final"),
+                     "fell after, s": r.get("time_to_fall"),
                      "waiting links": r["edits"].get("waiting_links"),
                      "to 99 % similar, s": r.get("time_to_similar"),
                      "to 90 % speed, s": r.get("time_to_recover"), "diverged": r["diverged"]})

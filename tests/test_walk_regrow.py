@@ -8,7 +8,7 @@ import pytest
 from softregen import train
 from softregen.cli import main
 from softregen.nca import load_model
-from softregen.walk_regrow import WalkRegrowConfig, body_piece, recovery_time, tilt, walk_regrow
+from softregen.walk_regrow import WalkRegrowConfig, body_piece, fall_time, recovery_time, tilt, walk_regrow
 
 
 @pytest.fixture(scope="module")
@@ -33,6 +33,13 @@ def test_recovery_time_is_when_the_speed_comes_back_for_good():
     assert recovery_time(np.ones(6), 1.0, start=2, window=2, share=0.9) == 3  # never dropped
 
 
+def test_fall_time_is_the_first_cycle_tilted_past_the_bound():
+    tilts = [5.0, 6.0, 5.0, 30.0, 70.0, 88.0]
+    # the damage at the end of cycle 1 (t = 2 cycles); cycle 4, the first 45 degrees off, ends 3 cycles later
+    assert fall_time(tilts, 5.0, damage_cycle=2, cycle_s=0.025) == pytest.approx(0.075)
+    assert fall_time(tilts[:4], 5.0, damage_cycle=2, cycle_s=0.025) is None
+
+
 def test_tilt_of_a_body_on_its_side():
     upright = np.tile([1.0, 0, 0, 0], (4, 1))
     on_side = np.tile([np.cos(np.pi / 4), np.sin(np.pi / 4), 0, 0], (4, 1))  # 90 degrees about x
@@ -48,7 +55,7 @@ def test_walk_regrow_is_deterministic_and_consistent(model_path):
     for ra, rb in zip(a["robots"], b["robots"]):
         assert ra["speed"] == rb["speed"] and ra["similarity"] == rb["similarity"]
     for r in a["robots"]:
-        assert len(r["speed"]) == a["cycles"]
+        assert len(r["speed"]) == a["cycles"] == len(r["tilt"])
         # the first record is the body right after the damage, then one per NCA step
         assert len(r["similarity"]) == 1 + (a["cycles"] - a["damage_cycle"]) * cfg.nca_per_cycle
         assert r["similarity"][0] == pytest.approx(r["similarity_damaged"])
