@@ -127,10 +127,13 @@ if w.get("gif") is not None and w["gif"].exists():  # made with the walk (data/w
 # mid-stride: after every cut of every target the NCA's body is 99 % like the target again
 # 0.15-0.20 s (6-8 cycles, 24-32 NCA steps) after the cut, and the final bodies, simulated from
 # rest as the paper does, walk 90-103 % as far as the grown ones. The **robot** does not always
-# heal: a biped or tripod cut in half loses its balance within 0.1-0.2 s, before the regrowth
-# is through, and a regrown body lying on its side does not get up. 11 of the 12 biped and
-# tripod walks end tilted 52-106 degrees (from 3-16 degrees before the cut) at 2-64 % of their
-# speed; the tripod after its left cut stays upright and walks 98 % as fast. The multiped,
+# heal: a biped or tripod cut in half often loses its balance before the regrowth is through,
+# and a regrown body lying on its side does not get up. 10 of the 12 biped and tripod walks
+# fall (45 degrees off their tilt at the cut): 8 within 0.1 s of the cut, while the body is
+# still regrowing, the biped's left cut at 0.25 s and the tripod's back cut at 0.95 s, after
+# the body was whole again; they end at 2-64 % of their speed. The biped after its bottom cut
+# leans 38 degrees and walks 33 %; the tripod after its left cut stays upright and walks 98 %
+# as fast. The multiped,
 # which tips onto its side in its first cycles and walks that way (72 degrees before the cut),
 # has no balance to lose: it walks 75-117 % as fast once regrown, its speed back at 90 % for
 # good 0.30-1.20 s after the cut for 5 of 6 cuts. Regrowth in the paper's sense is solved by
