@@ -211,10 +211,13 @@ def walk_regrow(model, payload: dict, damages, config: WalkRegrowConfig = WalkRe
         after = live.centre_of_mass()[:, :2]
         disp[s] = after - before
         before = after
+        if (s + 1) % npc == 0:  # the body's tilt at each cycle's end (before any change of the body)
+            v = live.state()["voxel"]
+            cycle_tilt.append([tilt(v[a:a + n, 3:7]) if n else 0.0
+                               for a, n in zip(live.batch.vox_start, live.batch.vox_count)])
         bodies = None
         if s + 1 == damage_cycle * npc:
-            v = live.state()["voxel"]
-            tilt_before = [tilt(v[a:a + n, 3:7]) for a, n in zip(live.batch.vox_start, live.batch.vox_count)]
+            tilt_before = list(cycle_tilt[-1])
             rng = [np.random.default_rng([int(config.seed), 7, r]) for r in range(B)]
             masks = np.stack([k.mask(body, rng[r]) for r, k in enumerate(kinds)])
             hit = (body[None] > 0) & masks
@@ -236,10 +239,6 @@ def walk_regrow(model, payload: dict, damages, config: WalkRegrowConfig = WalkRe
             nca_t.append(float(live.time()[0]))
             nca_sim.append(_similarity(bodies, target))
             nca_vox.append((bodies > 0).reshape(B, -1).sum(1))
-        if (s + 1) % npc == 0:  # the body's tilt at each cycle's end
-            v = live.state()["voxel"]
-            cycle_tilt.append([tilt(v[a:a + n, 3:7]) if n else 0.0
-                               for a, n in zip(live.batch.vox_start, live.batch.vox_count)])
         keep_frame(s + 1)
         if progress is not None:
             progress(s + 1, n_segments)
