@@ -71,7 +71,7 @@ build/notebooks/fig_targets.ipynb: $(TARGETS_JSON) $(wildcard data/morphologies/
 build/notebooks/fig_training_curves.ipynb: $(wildcard data/regen/*/loss.csv data/regen/*/summary.json) $(TARGETS_JSON)
 build/notebooks/fig_growth_nca.ipynb: $(wildcard data/regen/*/eval.json data/regen/*/model.pt) $(TARGETS_JSON)
 build/notebooks/fig_damage_sweeps.ipynb: $(DAMAGE_SWEEPS) $(TARGETS_JSON)
-build/notebooks/fig_regrowth_while_walking.ipynb: $(wildcard data/walk_regrow/*.json data/walk_regrow/*.gif) $(TARGETS_JSON)
+build/notebooks/fig_regrowth_while_walking.ipynb: $(wildcard data/walk_regrow/*.json data/walk_regrow/fast/*.json data/walk_regrow/*.gif) $(TARGETS_JSON)
 build/notebooks/fig_regeneration.ipynb: $(wildcard data/regen/*/eval.json data/regen/*/model.pt) $(TARGETS_JSON)
 build/notebooks/table_similarity.ipynb: $(wildcard data/regen/*/eval.json) $(TARGETS_JSON)
 build/notebooks/table_locomotion_recovery.ipynb: $(wildcard data/regen/*/eval.json) $(TARGETS_JSON)

@@ -265,11 +265,17 @@ $(REGEN_EVO)/sidev2_%_ff/locomotion.json: | $(EVO)/sidev2_%/best.vxa
 # Each target grown by its differentiable NCA walks at the paper's 3D settings; at 0.3 s (10
 # cycles after settling) one of the six cuts strikes, and the NCA regrows the body while it
 # walks, one NCA step per quarter actuation cycle for 1.25 s (200 steps, the paper's regrowth).
-# The six cuts walk side by side in one simulation; the GIF shows the left cut.
+# The six cuts walk side by side in one simulation; the GIF shows the left cut. The fast/ walks
+# regrow four times as fast (16 NCA steps a cycle; 200 steps in 0.5 s): does a body that heals
+# before it falls keep walking?
 WALK_REGROW := data/walk_regrow
 WALK_CUTS := left right top bottom front back
 .PHONY: walk-regrow
-walk-regrow: $(foreach t,$(PAPER_TARGETS),$(WALK_REGROW)/$(t).json)
+walk-regrow: $(foreach t,$(PAPER_TARGETS),$(WALK_REGROW)/$(t).json $(WALK_REGROW)/fast/$(t).json)
+$(foreach t,$(PAPER_TARGETS),$(WALK_REGROW)/fast/$(t).json): $(WALK_REGROW)/fast/%.json: | $(REGEN)/%/model.pt
+	mkdir -p $(@D)
+	$(SOFTREGEN) walk-regrow $(firstword $|) $(foreach c,$(WALK_CUTS),--damage $(c)) --at 0.3 --seed 0 \
+	  --nca-per-cycle 16 --regrow-time 0.5 --json > $@.tmp && mv $@.tmp $@ || { rm -f $@.tmp; exit 1; }
 $(foreach t,$(PAPER_TARGETS),$(WALK_REGROW)/$(t).json): $(WALK_REGROW)/%.json: | $(REGEN)/%/model.pt
 	mkdir -p $(@D)
 	$(SOFTREGEN) walk-regrow $(firstword $|) $(foreach c,$(WALK_CUTS),--damage $(c)) --at 0.3 --seed 0 \

@@ -106,6 +106,33 @@ paper.save_table(table, "table_regrowth_while_walking")
 table
 
 # %% [markdown]
+# ## Regrowing four times as fast
+#
+# Most bipeds and tripods fall while they are still regrowing. The same walks with 16 NCA steps
+# a cycle instead of 4 (the 200 steps in 0.5 s; `data/walk_regrow/fast/`): a body that is whole
+# again 0.04-0.05 s after the cut, before it has tipped over. Per target and cut, the speed once
+# regrown as a share of the speed before, and whether the body fell, at both rates.
+
+# %%
+fast = paper.load_walk_regrow(SCALE, variant="fast")
+rows = []
+for name in walks:
+    if name not in fast:
+        continue
+    for slow_r, fast_r in zip(walks[name]["robots"], fast[name]["robots"]):
+        rows.append({"target": name, "damage": slow_r["damage"],
+                     "regrown %, 4 a cycle": 100 * (slow_r.get("regrown_ratio") or 0),
+                     "fell, 4 a cycle": slow_r.get("time_to_fall") is not None,
+                     "regrown %, 16 a cycle": 100 * (fast_r.get("regrown_ratio") or 0),
+                     "fell, 16 a cycle": fast_r.get("time_to_fall") is not None,
+                     "99 % similar after, s (16 a cycle)": fast_r.get("time_to_similar")})
+rates = pd.DataFrame(rows)
+paper.save_table(rates, "table_regrowth_while_walking_rates")
+print(rates.groupby("target", sort=False)[["fell, 4 a cycle", "fell, 16 a cycle"]].sum()
+      .rename(columns=lambda c: c.replace("fell", "robots that fell")))
+rates
+
+# %% [markdown]
 # ## A robot healing in mid-stride
 #
 # The first target's walk after the left cut (80 frames over the run): walking, the cut, and the
@@ -139,6 +166,12 @@ if w.get("gif") is not None and w["gif"].exists():  # made with the walk (data/w
 # good 0.30-1.20 s after the cut for 5 of 6 cuts. Regrowth in the paper's sense is solved by
 # its NCAs; recovery while walking also needs a body that stays on its feet while it heals, or
 # a controller that stands it up again: neither is in the paper's robots.
+#
+# Healing faster helps where the fall is slower than the healing. Regrowing four times as fast
+# (99 % similar 0.04-0.05 s after the cut), the tripod falls after 2 of its 6 cuts instead of 5,
+# and walks 69-122 % as fast after the other four; the multiped walks 102-110 % after every cut.
+# The biped still falls after 5 of 6 (most within 0.05 s of the cut, faster than even this
+# regrowth), though two of those, regrown on their side, walk 115-121 % as fast that way.
 #
 # `reading` states what the loaded walks show, target by target.
 

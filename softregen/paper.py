@@ -877,10 +877,11 @@ def _toy_walk_regrow() -> Path:
     return out
 
 
-def load_walk_regrow(scale_name: str | None = None) -> dict:
-    """The walks with regrowth by target name (``data/walk_regrow/<target>.json``, each with
-    ``paper``, the paper target it stands for, and ``gif``, the left cut's GIF when there is
-    one); at SCALE=tiny one toy walk (``toy``)."""
+def load_walk_regrow(scale_name: str | None = None, variant: str = "") -> dict:
+    """The walks with regrowth by target name (``data/walk_regrow/<variant>/<target>.json``, each
+    with ``paper``, the paper target it stands for, and ``gif``, the left cut's GIF when there is
+    one); at SCALE=tiny one toy walk (``toy``), whatever the variant. ``variant`` "fast": the
+    walks that regrow four times as fast."""
     scale_name = scale_name or scale()
     if scale_name == "tiny":
         path = _toy_walk_regrow()
@@ -888,7 +889,7 @@ def load_walk_regrow(scale_name: str | None = None) -> dict:
                         "gif": path.parent / "toy_left.gif"}}
     out = {}
     for t in evolved_targets():
-        path = data_dir() / "walk_regrow" / f"{t.name}.json"
+        path = data_dir() / "walk_regrow" / variant / f"{t.name}.json"
         if path.exists():
             res = read_json(path, "softregen walk-regrow --json (make -f data.mk walk-regrow)")
             if not isinstance(res, dict) or "robots" not in res:
