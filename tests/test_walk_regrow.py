@@ -64,10 +64,10 @@ def test_walk_regrow_is_deterministic_and_consistent(model_path):
 
 
 def test_the_command_reports_speeds_and_writes_its_views(model_path, tmp_path):
-    gif, html = tmp_path / "walk.gif", tmp_path / "walk.html"
-    out = tmp_path / "out.json"
     import contextlib
     import io
+
+    gif, html = tmp_path / "walk.gif", tmp_path / "walk.html"
 
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
@@ -75,7 +75,6 @@ def test_the_command_reports_speeds_and_writes_its_views(model_path, tmp_path):
                    "--out", str(html)])
     assert rc == 0
     res = json.loads(buf.getvalue())
-    out.write_text(buf.getvalue())
     assert [r["damage"] for r in res["robots"]] == ["left"]
     assert gif.stat().st_size > 1000 and html.stat().st_size > 1000
     assert "frames" not in res
