@@ -272,14 +272,13 @@ WALK_REGROW := data/walk_regrow
 WALK_CUTS := left right top bottom front back
 .PHONY: walk-regrow
 walk-regrow: $(foreach t,$(PAPER_TARGETS),$(WALK_REGROW)/$(t).json $(WALK_REGROW)/fast/$(t).json)
+# $(call walk,EXTRA OPTIONS): the six cuts of one target's walk, written to $@ only if it succeeds
+walk = mkdir -p $(@D) && $(SOFTREGEN) walk-regrow $(firstword $|) $(foreach c,$(WALK_CUTS),--damage $(c)) --at 0.3 \
+  --seed 0 $(1) --json > $@.tmp && mv $@.tmp $@ || { rm -f $@.tmp; exit 1; }
 $(foreach t,$(PAPER_TARGETS),$(WALK_REGROW)/fast/$(t).json): $(WALK_REGROW)/fast/%.json: | $(REGEN)/%/model.pt
-	mkdir -p $(@D)
-	$(SOFTREGEN) walk-regrow $(firstword $|) $(foreach c,$(WALK_CUTS),--damage $(c)) --at 0.3 --seed 0 \
-	  --nca-per-cycle 16 --regrow-time 0.5 --json > $@.tmp && mv $@.tmp $@ || { rm -f $@.tmp; exit 1; }
+	$(call walk,--nca-per-cycle 16 --regrow-time 0.5)
 $(foreach t,$(PAPER_TARGETS),$(WALK_REGROW)/$(t).json): $(WALK_REGROW)/%.json: | $(REGEN)/%/model.pt
-	mkdir -p $(@D)
-	$(SOFTREGEN) walk-regrow $(firstword $|) $(foreach c,$(WALK_CUTS),--damage $(c)) --at 0.3 --seed 0 \
-	  $(if $(filter $(firstword $(PAPER_TARGETS)),$*),--gif $(@D)/$*_left.gif) --json > $@.tmp && mv $@.tmp $@ || { rm -f $@.tmp; exit 1; }
+	$(call walk,$(if $(filter $(firstword $(PAPER_TARGETS)),$*),--gif $(@D)/$*_left.gif))
 
 # --- damage sweeps (issue 28; notebook fig_damage_sweeps) --------------------------------------
 # Regrowth and walking against the share of the body removed (random, chunk, sphere; 0.1-0.9,

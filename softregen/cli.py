@@ -398,6 +398,20 @@ def _cmd_train_regen(args):
     return 1 if summary["stop"] == "interrupted" else 0
 
 
+def _trained_model(path):
+    """(model, payload) of a model.pt written by train-regen, which must hold its target; a bad
+    file or one without a target is a UserError."""
+    from .nca import load_model
+
+    try:
+        model, payload = load_model(path)
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    if "target" not in payload:
+        raise UserError(f"{path} holds no target morphology (not written by train-regen?)")
+    return model, payload
+
+
 def _add_regrow(sub):
     p = sub.add_parser("regrow", help="grow a trained NCA, damage the body and regrow it; print similarity")
     p.add_argument("model", metavar="MODEL", help="model.pt written by train-regen")
@@ -425,16 +439,10 @@ def _cmd_regrow(args):
     import torch
 
     from . import metrics, train
-    from .nca import load_model
 
     torch.set_num_threads(max(1, args.threads))
 
-    try:
-        model, payload = load_model(args.model)
-    except ValueError as e:
-        raise UserError(str(e)) from None
-    if "target" not in payload:
-        raise UserError(f"{args.model} holds no target morphology (not written by train-regen?)")
+    model, payload = _trained_model(args.model)
     if args.steps < 0 or args.grow_steps < 0:
         raise UserError("--steps and --grow-steps must be >= 0")
     if args.damage == "all":
@@ -599,7 +607,6 @@ def _cmd_walk_regrow(args):
     import torch
 
     from . import damage, walk_regrow
-    from .nca import load_model
 
     torch.set_num_threads(max(1, args.threads))
     for name, ext in (("gif", ".gif"), ("out", ".html")):
@@ -625,12 +632,7 @@ def _cmd_walk_regrow(args):
     except ValueError as e:  # DamageError included
         raise UserError(f"bad walk-regrow settings: {e}") from None
     model_path = Path(args.model) / "model.pt" if Path(args.model).is_dir() else Path(args.model)
-    try:
-        model, payload = load_model(model_path)
-    except ValueError as e:
-        raise UserError(str(e)) from None
-    if "target" not in payload:
-        raise UserError(f"{model_path} holds no target morphology (not written by train-regen?)")
+    model, payload = _trained_model(model_path)
     for k in kinds:
         try:
             k.mask(payload["target"], np.random.default_rng(0))  # an impossible damage fails here, before the walk
@@ -731,7 +733,6 @@ def _cmd_sweep_damage(args):
     import torch
 
     from . import damage, damage_sweep, evolve, regen_evolve
-    from .nca import load_model
 
     torch.set_num_threads(max(1, args.threads))
     kw = {"seed": args.seed}
@@ -749,12 +750,7 @@ def _cmd_sweep_damage(args):
         cfg = (damage_sweep.SweepConfig.tiny if args.tiny else damage_sweep.SweepConfig.paper)(**kw)
     except ValueError as e:  # DamageError included
         raise UserError(f"bad sweep settings: {e}") from None
-    try:
-        model, payload = load_model(args.model)
-    except ValueError as e:
-        raise UserError(str(e)) from None
-    if "target" not in payload:
-        raise UserError(f"{args.model} holds no target morphology (not written by train-regen?)")
+    model, payload = _trained_model(args.model)
     methods = [damage_sweep.Differentiable(model, payload, grow_steps=cfg.grow_steps, regrow_steps=cfg.regrow_steps)]
     if args.grown_by and not args.evolved:
         raise UserError("--grown-by needs --evolved")
@@ -1050,15 +1046,8 @@ def _cmd_view(args):
     if kind == "model":
         import torch
 
-        from .nca import load_model
-
         torch.set_num_threads(1)  # a 9x9x9 grid: one thread is fastest
-        try:
-            model, payload = load_model(src)
-        except ValueError as e:
-            raise UserError(str(e)) from None
-        if "target" not in payload:
-            raise UserError(f"{src} holds no target morphology (not written by train-regen?)")
+        model, payload = _trained_model(src)
         bar = _stages(["grow", "draw", "write"], args.quiet)
         bar.set_description("grow")
         states, labels, ticks = view.regrowth_history(

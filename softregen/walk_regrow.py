@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -77,13 +77,6 @@ class WalkRegrowConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> "WalkRegrowConfig":
-        unknown = set(d) - {f.name for f in fields(cls)}
-        if unknown:
-            raise ValueError(f"unknown WalkRegrowConfig fields {sorted(unknown)}")
-        return cls(**d)
 
 
 def body_piece(grid_body: np.ndarray, walking: np.ndarray) -> np.ndarray:
@@ -212,9 +205,7 @@ def walk_regrow(model, payload: dict, damages, config: WalkRegrowConfig = WalkRe
         disp[s] = after - before
         before = after
         if (s + 1) % npc == 0:  # the body's tilt at each cycle's end (before any change of the body)
-            v = live.state()["voxel"]
-            cycle_tilt.append([tilt(v[a:a + n, 3:7]) if n else 0.0
-                               for a, n in zip(live.batch.vox_start, live.batch.vox_count)])
+            cycle_tilt.append([tilt(q) if len(q) else 0.0 for q in live.orientations()])
         bodies = None
         if s + 1 == damage_cycle * npc:
             tilt_before = list(cycle_tilt[-1])
@@ -244,8 +235,7 @@ def walk_regrow(model, payload: dict, damages, config: WalkRegrowConfig = WalkRe
             progress(s + 1, n_segments)
 
     diverged = live.diverged()
-    final = live.state()["voxel"]
-    tilts = [tilt(final[s:s + n, 3:7]) if n else 0.0 for s, n in zip(live.batch.vox_start, live.batch.vox_count)]
+    tilts = [tilt(q) if len(q) else 0.0 for q in live.orientations()]
     waiting = live.waiting_links()
     final_bodies = [b.copy() for b in live.bodies]
     # the paper's protocol for comparison: the grown body and each final body simulated from

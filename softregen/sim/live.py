@@ -230,6 +230,12 @@ class LiveSim:
         pos = self._voxel_state()[:, :3] / self.config.voxel_size
         return [pos[s:s + n] for s, n in zip(b.vox_start, b.vox_count)]
 
+    def orientations(self) -> list[np.ndarray]:
+        """Per robot, its voxels' orientations (n, 4), quaternions (w, x, y, z), in raster order."""
+        b = self.batch
+        q = self._voxel_state()[:, 3:7]
+        return [q[s:s + n] for s, n in zip(b.vox_start, b.vox_count)]
+
     def velocities(self) -> list[np.ndarray]:
         """Per robot, its voxels' velocities (n, 3), m/s, in the raster order of its body."""
         b = self.batch
@@ -275,17 +281,15 @@ class LiveSim:
         changed = np.array([not np.array_equal(a, b) for a, b in zip(self.bodies, new)])
         old_b = self.batch
         old_keys = _keys(old_b.robot, old_b.cell, self.grid)
-        if not changed.any() and not force:
-            if not self.pending:
-                return [Edit(0, 0, 0, 0, 0.0) for _ in new]
-            unchanged = [Edit(0, 0, 0, 0, 0.0, waiting_links=n) for n in self.waiting_links()]
-            # the same bodies: does a waiting link meet its rest length now?
-            st_v = self._voxel_state()
-            ready = self._joinable(self.pending, old_keys, st_v)
-            if not ready:
-                return unchanged
-            changed[np.unique(np.array(sorted(ready)) // 3 // self._cells)] = True
+        if not changed.any() and not force and not self.pending:
+            return [Edit(0, 0, 0, 0, 0.0) for _ in new]
         st = self.state()
+        if not changed.any() and not force:
+            # the same bodies: does a waiting link meet its rest length now?
+            ready = self._joinable(self.pending, old_keys, st["voxel"])
+            if not ready:
+                return [Edit(0, 0, 0, 0, 0.0, waiting_links=n) for n in self.waiting_links()]
+            changed[np.unique(np.array(sorted(ready)) // 3 // self._cells)] = True
 
         # the new voxels in pack's order (robot by robot, raster), their keys and the state of
         # those already there
@@ -354,6 +358,7 @@ class LiveSim:
                     pad(v_c, e.cap_voxels), pad(lf.astype(real_t), e.cap_links), pad(li, e.cap_links))
 
         report = []
+        waiting = self.waiting_links()
         made = np.flatnonzero(real & ~found)
         made_strain = _strain(nb, v, made)
         for r in range(R):
@@ -364,7 +369,7 @@ class LiveSim:
             report.append(Edit(removed=n_old - int(both.sum()), added=n_new - int(both.sum()), retyped=retyped,
                                new_links=int(mine.sum()),
                                max_link_strain=float(made_strain[mine].max()) if mine.any() else 0.0,
-                               waiting_links=self.waiting_links()[r]))
+                               waiting_links=waiting[r]))
         self.batch, self.bodies = nb, [m.copy() for m in new]
         return report
 
