@@ -203,8 +203,11 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def _make_dry_run(*goals) -> str:
     softregen = Path(sys.executable).with_name("softregen")
-    out = subprocess.run(["make", "-f", "data.mk", "-n", *goals, f"SOFTREGEN={softregen}"], cwd=ROOT,
-                         capture_output=True, text=True, timeout=120)
+    # under `make test` the outer make's MAKEFLAGS and MAKELEVEL would make this one a sub-make,
+    # which prints "make[1]: Entering directory ..." lines: run it as a make of its own
+    env = {k: v for k, v in os.environ.items() if k not in ("MAKEFLAGS", "MAKELEVEL", "MFLAGS")}
+    out = subprocess.run(["make", "--no-print-directory", "-f", "data.mk", "-n", *goals, f"SOFTREGEN={softregen}"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=120, env=env)
     assert out.returncode == 0, out.stderr
     return out.stdout
 
