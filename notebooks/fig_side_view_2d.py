@@ -106,11 +106,42 @@ for r in runs:
                  "evolved fitness": r.best_fitness, "at dt": float(res.distance[0]), **finer,
                  "gif": f"side_view/{gif.name}" if res.voxels[0] else ""})
 walkers_table = pd.DataFrame(rows)
+walkers_table.insert(walkers_table.columns.get_loc("gif"), "smallest, dt to dt/4",
+                     walkers_table[["at dt", "at dt/2", "at dt/4"]].min(axis=1))
 paper.save_table(walkers_table, "table_side_view_walkers")
 walkers_table
 
+# %% [markdown]
+# ### Does the comparison depend on the step?
+# Each walker's distance against the step it is simulated with (its run's step dt down to
+# dt/8), and the two networks compared on each: the mean over runs with its bootstrapped 95 %
+# CI, and the difference (feed forward minus LSTM) with its CI and Mann-Whitney U p-value. The
+# last row scores each walker by the smallest of its distances at dt, dt/2 and dt/4, a distance
+# it keeps whichever of the three steps it is simulated with. A walker whose distance wanders
+# between steps with no trend is chaotic, not badly integrated (README, the side-view world):
+# the comparison the integrator cannot decide is the one that holds on every row.
+
 # %%
-shown = list(walkers)[:6]
+STEPS = {"at dt": 1, "at dt/2": 2, "at dt/4": 4, "at dt/8": 8}
+fig, ax = plt.subplots(figsize=(5.5, 3.4))
+for _, w in walkers_table.iterrows():
+    net = next(k for k, v in NETWORKS.items() if v == w["network"])
+    ax.plot(list(STEPS.values()), [w[c] for c in STEPS], "o-", color=COLOURS[net], lw=1, ms=3, alpha=0.7)
+for net, label in NETWORKS.items():
+    ax.plot([], [], "o-", color=COLOURS[net], label=f"{label} ({(walkers_table['network'] == label).sum()} runs)")
+ax.set_xscale("log", base=2)
+ax.set_xticks(list(STEPS.values()), [k[3:] for k in STEPS])
+ax.set_xlabel("step")
+ax.set_ylabel("distance (voxel lengths)")
+ax.legend(fontsize=7)
+ax.set_title("(b) each run's best walker at finer steps", fontsize=10)
+paper.save_figure(fig, "fig_side_view_2d_steps")
+by_step = paper.compare_columns(walkers_table, NETWORKS, ["evolved fitness", *STEPS, "smallest, dt to dt/4"])
+paper.save_table(by_step, "table_side_view_steps")
+by_step
+
+# %%
+shown = list(walkers)
 fig, axes = plt.subplots(len(shown), 4, figsize=(11, 1.9 * len(shown)), squeeze=False)
 for row, name in zip(axes, shown):
     body, tr, cfg = walkers[name]

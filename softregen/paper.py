@@ -169,6 +169,36 @@ def compare_networks(runs, labels: dict, *, paper_better: str | None = None, pap
     return out
 
 
+def compare_columns(table, labels: dict, columns, *, by: str = "network"):
+    """Two networks compared on each of ``columns`` of a table with one row per run (``by``
+    holds the network's label, a value of ``labels``): each network's mean with its 95 %
+    bootstrap CI over its runs, and the difference (first minus second) with its bootstrap CI
+    and Mann-Whitney U p-value (``softregen.comparison``). One row per column."""
+    import pandas as pd
+
+    from . import comparison
+
+    a, b = list(labels.values())[:2]
+    missing = [c for c in [by, *columns] if c not in table.columns]
+    if missing:
+        raise ValueError(f"compare_columns: the table has no column {', '.join(map(repr, missing))}")
+    rows = []
+    for col in columns:
+        row = {"measure": col}
+        values = {}
+        for label in (a, b):
+            v = table.loc[table[by] == label, col].dropna().to_numpy(dtype=float)
+            values[label] = v
+            if len(v):
+                mean, low, high = comparison.bootstrap_band(v[:, None])
+                row.update({f"{label} runs": len(v), f"{label} mean": mean[0], f"{label} CI": f"{low[0]:.3g}-{high[0]:.3g}"})
+        if len(values[a]) and len(values[b]):
+            d = comparison.difference(values[a], values[b])
+            row.update({"difference": d["difference"], "CI low": d["low"], "CI high": d["high"], "p (Mann-Whitney U)": d["p_mwu"]})
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
 def fitness_figure(runs, labels: dict, colours: dict, name: str, *, title: str,
                    ylabel: str = "best fitness (voxel lengths)", paper_better: str | None = None,
                    paper_runs: int | None = None):

@@ -78,3 +78,19 @@ def test_body_group_splits_planar_from_three_dimensional_bodies():
     block[0, 4, 2] = 1  # one more voxel behind it: two thick along y
     assert morphology.body_group(block) == morphology.THREE_D
     assert morphology.body_group(np.zeros((7, 7, 7), np.uint8)) == "empty"
+
+
+def test_compare_columns_gives_each_networks_mean_and_the_difference_per_measure():
+    labels = {"ff": "feed forward", "lstm": "LSTM"}
+    table = pd.DataFrame({"network": ["feed forward"] * 5 + ["LSTM"] * 5,
+                          "at dt": [10.0, 11, 12, 13, 14] + [1.0, 2, 3, 4, 5],
+                          "at dt/4": [1.0, 2, 3, 4, 5] + [1.0, 2, 3, 4, np.nan]})
+    out = paper.compare_columns(table, labels, ["at dt", "at dt/4"]).set_index("measure")
+    assert out.loc["at dt", "feed forward mean"] == pytest.approx(12.0)
+    assert out.loc["at dt", "difference"] == pytest.approx(9.0)
+    assert 0 < out.loc["at dt", "CI low"] <= 9 <= out.loc["at dt", "CI high"]
+    assert out.loc["at dt", "p (Mann-Whitney U)"] == pytest.approx(2 / 252)  # the one extreme split of C(10, 5)
+    assert out.loc["at dt/4", "LSTM runs"] == 4  # a missing distance is left out, not read as zero
+    assert out.loc["at dt/4", "difference"] == pytest.approx(0.5)
+    with pytest.raises(ValueError, match="no column 'at dt/8'"):
+        paper.compare_columns(table, labels, ["at dt/8"])
