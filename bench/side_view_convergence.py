@@ -2,7 +2,8 @@
 
     python bench/side_view_convergence.py [--random 200] [--seed 0] [--init-scales 0.1 1.0]
                                           [--dt-fracs 0.5 0.25 0.125 0.0625] [--no-before | --before-reference]
-                                          [--csv runs/side_view_convergence.csv] [--from-csv CSV]
+                                          [--csv runs/side_view_convergence.csv] [--from-csv CSV ...]
+                                          [--reference F]
 
 Bodies: the best body of every cached side-view evolution run (``data/evolution/side*_2d_*/
 best.vxa``) and ``--random`` non-empty random 7x7 bodies (the feed-forward growth NCA with
@@ -14,7 +15,10 @@ travels more than ``--screen`` (1.5) voxel lengths at one of the larger steps: t
 counted as not travelling (a body that travels more than 2 at the reference and less than 1.5 at
 every other step is more than 25 % off at each, so the screen can only raise the share by leaving
 out such bodies; ``--screen 0`` simulates every body at the reference). ``--from-csv`` prints
-the report of a saved ``--csv`` (a finished or a stopped study) without simulating;
+the report of saved ``--csv`` tables (a finished or a stopped study; several are joined) without
+simulating, and ``--reference F`` measures against the fraction F instead of the smallest: with
+``--dt-fracs 0.0625 0.061875 ...`` and ``--reference 0.0625``, the row of 0.061875 says how far a
+1 % change of step moves each distance, the spread of a chaotic body that no finer step removes;
 ``--movers-of CSV`` simulates only the bodies that such a study simulated at its reference
 (the screen's movers), e.g. with ``--solver-iterations 10 --dt-fracs 0.0625 --no-before`` to
 see whether fewer solver passes keep those distances (compare with ``--compare CSV``). Unless ``--no-before``, each body is
@@ -128,7 +132,13 @@ def main(argv=None):
     p.add_argument("--before-reference", action="store_true", help="the world before issue 27 at the last fraction too")
     p.add_argument("--runs", type=Path, default=None, help="evolution folder (default: the data dir's)")
     p.add_argument("--csv", type=Path, default=None)
-    p.add_argument("--from-csv", type=Path, default=None, help="report on a saved --csv instead of simulating")
+    p.add_argument("--from-csv", type=Path, nargs="+", default=None,
+                   help="report on saved --csv tables (several are joined, e.g. a study of the random bodies "
+                        "and one of the runs' best) instead of simulating")
+    p.add_argument("--reference", type=float, default=None,
+                   help="the fraction the others are measured against (default the smallest); with the "
+                        "largest and one 1 %% below it, the share says how far a 1 %% change of step moves a "
+                        "distance: the spread of a chaotic body, which no finer step removes")
     p.add_argument("--before-dt-frac", type=float, default=None, help="the before-world's step (default the first fraction)")
     p.add_argument("--movers-of", type=Path, default=None, help="only the bodies this saved study simulated at its reference")
     p.add_argument("--solver-iterations", type=int, default=None, help="override SideConfig.solver_iterations")
@@ -142,9 +152,10 @@ def main(argv=None):
 
     fracs = sorted(args.dt_fracs, reverse=True)
     if args.from_csv:
-        table = pd.read_csv(args.from_csv)
+        table = pd.concat([pd.read_csv(f) for f in args.from_csv], ignore_index=True)
         settings = [c for c in table.columns if c.startswith(("dt_frac", "before")) and not c.endswith((" s", "diverged"))]
-        print(f"{len(table)} bodies from {args.from_csv}")
+        fracs = sorted({float(c.split()[-1]) for c in settings if c.startswith("dt_frac")}, reverse=True)
+        print(f"{len(table)} bodies from {', '.join(map(str, args.from_csv))}")
     else:
         table = simulate_all(args, fracs)
         settings = list(table.columns[2::3])
@@ -164,11 +175,14 @@ def main(argv=None):
                     print(f"{label}: {(table[label + ' s'] / table[b]).mean():.3g} x the cost of {b[:-2]} (body by body)")
         return
     base = f"before, dt_frac {fracs[0]:g} s" if f"before, dt_frac {fracs[0]:g} s" in table else f"dt_frac {fracs[0]:g} s"
+    ref_frac = fracs[-1] if args.reference is None else args.reference
+    if f"dt_frac {ref_frac:g}" not in table:
+        p.error(f"--reference {ref_frac:g} is not one of the study's fractions ({', '.join(f'{f:g}' for f in fracs)})")
     report = []
     for label in settings:
-        ref = f"before, dt_frac {fracs[-1]:g}" if label.startswith("before") else f"dt_frac {fracs[-1]:g}"
+        ref = f"before, dt_frac {ref_frac:g}" if label.startswith("before") else f"dt_frac {ref_frac:g}"
         if ref not in table:
-            ref = f"dt_frac {fracs[-1]:g}"  # the world before, against the new world's reference
+            ref = f"dt_frac {ref_frac:g}"  # the world before, against the new world's reference
         timed = table[table[f"{label} s"].notna()]
         share, median, n = share_within(table[label].to_numpy(), table[ref].to_numpy(), args.tol, args.min_travel)
         report.append({"setting": label, "reference": ref, f"bodies > {args.min_travel:g}": n,
