@@ -251,11 +251,26 @@ SIDE_REGEN := $(REGEN_EVO)/sidev2_2d_ff_p$(SIDE_POPULATION)_g$(SIDE_GENERATIONS)
 side-view: side-view-evolution $(SIDE_REGEN)/locomotion.json
 side-view-evolution: $(addsuffix /best.vxa,$(SIDE_RUNS))
 
-$(EVO)/sidev2_%/best.vxa:
-	$(SOFTREGEN) evolve --quiet --dim 2 --world side --network $(word 2,$(subst _, ,$*)) \
+# $(call side_evolve,STEPS): a side-view run whose top 20 % is scored by the smallest distance
+# over STEPS steps (dt, dt/2, ...), then its best body grown
+side_evolve = $(SOFTREGEN) evolve --quiet --dim 2 --world side --network $(word 2,$(subst _, ,$*)) \
 	  --population $(call evo_field,$*,p) --generations $(call evo_field,$*,g) --seed $(call evo_field,$*,s) \
-	  --fitness-ensemble 2 --fitness-reduce min --fitness-rescore 0.2 --out $(@D)
+	  --fitness-ensemble $(1) --fitness-reduce min --fitness-rescore 0.2 --out $(@D) && \
 	$(SOFTREGEN) grow $(@D) --out $@
+$(EVO)/sidev2_%/best.vxa:
+	$(call side_evolve,2)
+
+# The same comparison scored over three steps (issue 27, session 14): the top 20 % again at dt/2
+# and dt/4, scored by the smallest of the three distances. The ladder above lets chaotic walkers
+# through: bench/side_view_convergence.py finds best walkers of the sidev2 runs that a 1 % change
+# of step moves by 10-30 %, lucky at both dt and dt/2 (README, the side-view world). Each body of
+# the top costs 7 runs at dt instead of 3 (about 1.6x a run's time). Folders
+# sider3_2d_<network>_p<population>_g<generations>_s<seed>; `make -f data.mk side-view-robust`.
+SIDE3_RUNS := $(foreach s,$(SIDE_SEEDS),$(foreach n,ff lstm,$(EVO)/sider3_2d_$(n)_p$(SIDE_POPULATION)_g$(SIDE_GENERATIONS)_s$(s)))
+.PHONY: side-view-robust
+side-view-robust: $(addsuffix /best.vxa,$(SIDE3_RUNS))
+$(EVO)/sider3_%/best.vxa:
+	$(call side_evolve,3)
 
 $(REGEN_EVO)/sidev2_%_ff/locomotion.json: | $(EVO)/sidev2_%/best.vxa
 	$(SOFTREGEN) regen-evolve $(firstword $|) --grown-by $(EVO)/sidev2_$*/best_genome.npz --network ff --population 1000 \
