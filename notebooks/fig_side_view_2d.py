@@ -53,22 +53,33 @@ NETWORKS = {"ff": "feed forward", "lstm": "recurrent (LSTM)"}
 COLOURS = {"ff": "tab:blue", "lstm": "tab:red"}
 TOY = dict(population=6, generations=3, sim_time=0.03, settle_time=0.01)
 
+# The run sets, by the fitness ladder they evolved with (paper.SIDE_LADDERS); "" names the first
+# set's figures and tables, "_robust" those of the runs scored over three steps.
 if SCALE == "tiny":
-    runs = paper.load_side_view(SCALE, name="fig_side_view_2d", networks=NETWORKS, **TOY)
+    sets = {"tiny": paper.load_side_view(SCALE, name="fig_side_view_2d", networks=NETWORKS, **TOY)}
 else:
-    runs = paper.load_side_view(SCALE)
-pd.DataFrame([{"run": r.name, "network": r.config.network, "seed": r.seed, "population": r.config.population,
-               "generations done": len(r.generations), "of": r.config.generations,
+    sets = {"sidev2": paper.load_side_view(SCALE)}
+    try:
+        sets["sider3"] = paper.load_side_view(SCALE, ladder="sider3")
+    except paper.CacheError as e:  # not made yet: the figure shows the first ladder only
+        print(e)
+SUFFIX = {"tiny": "", "sidev2": "", "sider3": "_robust"}
+LADDER = {"tiny": "toy runs", **{k: f"top 20 % scored {v[0]}" for k, v in paper.SIDE_LADDERS.items()}}
+runs = sets.get("sidev2") or sets["tiny"]
+pd.DataFrame([{"ladder": LADDER[k], "run": r.name, "network": r.config.network, "seed": r.seed,
+               "population": r.config.population, "generations done": len(r.generations), "of": r.config.generations,
                "best fitness": r.best_fitness, "hours": None if r.wall_s is None else round(r.wall_s / 3600, 2)}
-              for r in runs])
+              for k, rs in sets.items() for r in rs])
 
 # %% [markdown]
 # ## (a) Fitness over generations: feed forward vs recurrent
 # Best distance so far (voxel lengths along the floor in 0.25 s of walking), mean over runs
-# with a bootstrapped 95 % CI.
+# with a bootstrapped 95 % CI, for each fitness ladder.
 
 # %%
-paper.fitness_figure(runs, NETWORKS, COLOURS, "fig_side_view_2d_fitness", title="(a) side-view 2D fitness, mean and 95% CI")
+for key, rs in sets.items():
+    display(paper.fitness_figure(rs, NETWORKS, COLOURS, "fig_side_view_2d_fitness" + SUFFIX[key],
+                                 title=f"(a) side-view 2D fitness, mean and 95% CI ({LADDER[key]})"))
 
 # %% [markdown]
 # ## (b) The evolved walkers
@@ -77,8 +88,7 @@ paper.fitness_figure(runs, NETWORKS, COLOURS, "fig_side_view_2d_fitness", title=
 # (`figures/side_view/<run>.gif`, the same as `softregen simulate BODY --world side --gif`).
 # The table gives each walker's evolved fitness beside its distance at the step dt it evolved
 # with (the deterministic simulator repeats it), and at dt/2, dt/4 and dt/8: a walker keeps
-# it, while a body that travels by the integrator's error does not (the runs select on the
-# smaller of the distances at dt and dt/2 for their top 20 %, data.mk).
+# it, while a body that travels by the integrator's error does not, and a chaotic one wanders.
 
 # %%
 def side_config(run, **more):
@@ -88,28 +98,61 @@ def side_config(run, **more):
                                        if v is not None}, **more)
 
 
+def walkers_of(rs):
+    """Each run's best walker simulated at its step (recorded, with a GIF) and at dt/2 to dt/8."""
+    walkers, rows = {}, []
+    for r in rs:
+        body = paper.best_grown_body(r)
+        cfg = side_config(r, record_every=80 if SCALE == "tiny" else 320)
+        res = sim2d.simulate([body], cfg, workers=1)
+        walkers[r.name] = (body, res.trajectory[0], cfg)
+        gif = gif_dir / f"{r.name}.gif"
+        if res.voxels[0]:
+            render.side_view_gif(gif, res.trajectory[0], settle_time=cfg.settle_time, title=r.name,
+                                 max_frames=8 if SCALE == "tiny" else 80)
+        finer = {f"at dt/{int(1 / f)}": float(sim2d.simulate([body], side_config(r, dt_frac=cfg.dt_frac * f),
+                                                              workers=1).distance[0])
+                 for f in (0.5, 0.25, 0.125)}
+        rows.append({"run": r.name, "network": NETWORKS[r.config.network], "seed": r.seed, "voxels": int(res.voxels[0]),
+                     "evolved fitness": r.best_fitness, "at dt": float(res.distance[0]), **finer,
+                     "gif": f"side_view/{gif.name}" if res.voxels[0] else ""})
+    table = pd.DataFrame(rows)
+    table.insert(table.columns.get_loc("gif"), "smallest, dt to dt/4", table[["at dt", "at dt/2", "at dt/4"]].min(axis=1))
+    return walkers, table
+
+
+def frames_figure(walkers, name, title):
+    fig, axes = plt.subplots(len(walkers), 4, figsize=(11, 1.9 * len(walkers)), squeeze=False)
+    for row, (run_name, (body, tr, cfg)) in zip(axes, walkers.items()):
+        t = np.asarray(tr["t"])
+        picks = np.clip(np.searchsorted(t, np.linspace(cfg.settle_time, t[-1], 4)), 0, len(t) - 1)
+        x = tr["pos"][:, :, 0] if tr["pos"].shape[1] else np.zeros((len(t), 1))
+        xlim = (float(x.min()) - 1.5, float(x.max()) + 1.5)
+        top = float(tr["pos"][:, :, 1].max()) + 1.0 if tr["pos"].shape[1] else 2.0
+        dist = render.side_travelled(t, tr["pos"], cfg.settle_time) if tr["pos"].shape[1] else np.zeros(len(t))
+        for ax, f in zip(row, picks):
+            render.side_frame(ax, tr["pos"][f], tr["quads"], tr["cell_type"], xlim=xlim, top=top,
+                              caption=(f"{run_name}: " if f == picks[0] else "") + f"t = {t[f]:.2f} s, distance {dist[f]:.1f}")
+    fig.legend(handles=render.legend_handles(), loc="lower center", ncol=4, fontsize=8, bbox_to_anchor=(0.5, -0.04),
+               frameon=False)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    paper.save_figure(fig, name)
+
+
 gif_dir = paper.figures_dir() / "side_view"
 gif_dir.mkdir(exist_ok=True)
-walkers, rows = {}, []
-for r in runs:
-    body = paper.best_grown_body(r)
-    cfg = side_config(r, record_every=80 if SCALE == "tiny" else 320)
-    res = sim2d.simulate([body], cfg, workers=1)
-    walkers[r.name] = (body, res.trajectory[0], cfg)
-    gif = gif_dir / f"{r.name}.gif"
-    if res.voxels[0]:
-        render.side_view_gif(gif, res.trajectory[0], settle_time=cfg.settle_time, title=r.name,
-                             max_frames=8 if SCALE == "tiny" else 80)
-    finer = {f"at dt/{int(1 / f)}": float(sim2d.simulate([body], side_config(r, dt_frac=cfg.dt_frac * f), workers=1).distance[0])
-             for f in (0.5, 0.25, 0.125)}
-    rows.append({"run": r.name, "network": NETWORKS[r.config.network], "seed": r.seed, "voxels": int(res.voxels[0]),
-                 "evolved fitness": r.best_fitness, "at dt": float(res.distance[0]), **finer,
-                 "gif": f"side_view/{gif.name}" if res.voxels[0] else ""})
-walkers_table = pd.DataFrame(rows)
-walkers_table.insert(walkers_table.columns.get_loc("gif"), "smallest, dt to dt/4",
-                     walkers_table[["at dt", "at dt/2", "at dt/4"]].min(axis=1))
-paper.save_table(walkers_table, "table_side_view_walkers")
-walkers_table
+walker_tables = {}
+for key, rs in sets.items():
+    walkers, table = walkers_of(rs)
+    walker_tables[key] = table
+    paper.save_table(table, "table_side_view_walkers" + SUFFIX[key])
+    display(table)
+    frames_figure(walkers, "fig_side_view_2d_walkers" + SUFFIX[key], f"(b) the best walker of each run ({LADDER[key]})")
+    if key in ("tiny", "sidev2"):
+        best = table.loc[table["at dt"].idxmax(), "run"]
+        if (gif_dir / f"{best}.gif").exists():
+            display(Image(filename=str(gif_dir / f"{best}.gif")))
 
 # %% [markdown]
 # ### Does the comparison depend on the step?
@@ -123,46 +166,25 @@ walkers_table
 
 # %%
 STEPS = {"at dt": 1, "at dt/2": 2, "at dt/4": 4, "at dt/8": 8}
-fig, ax = plt.subplots(figsize=(5.5, 3.4))
-for _, w in walkers_table.iterrows():
-    net = next(k for k, v in NETWORKS.items() if v == w["network"])
-    ax.plot(list(STEPS.values()), [w[c] for c in STEPS], "o-", color=COLOURS[net], lw=1, ms=3, alpha=0.7)
-for net, label in NETWORKS.items():
-    ax.plot([], [], "o-", color=COLOURS[net], label=f"{label} ({(walkers_table['network'] == label).sum()} runs)")
-ax.set_xscale("log", base=2)
-ax.set_xticks(list(STEPS.values()), [k[3:] for k in STEPS])
-ax.set_xlabel("step")
-ax.set_ylabel("distance (voxel lengths)")
-ax.legend(fontsize=7)
-ax.set_title("(b) each run's best walker at finer steps", fontsize=10)
+fig, axes = plt.subplots(1, len(walker_tables), figsize=(5.5 * len(walker_tables), 3.4), squeeze=False, sharey=True)
+for ax, (key, table) in zip(axes[0], walker_tables.items()):
+    for _, w in table.iterrows():
+        net = next(k for k, v in NETWORKS.items() if v == w["network"])
+        ax.plot(list(STEPS.values()), [w[c] for c in STEPS], "o-", color=COLOURS[net], lw=1, ms=3, alpha=0.7)
+    for net, label in NETWORKS.items():
+        ax.plot([], [], "o-", color=COLOURS[net], label=f"{label} ({(table['network'] == label).sum()} runs)")
+    ax.set_xscale("log", base=2)
+    ax.set_xticks(list(STEPS.values()), [k[3:] for k in STEPS])
+    ax.set_xlabel("step")
+    ax.legend(fontsize=7)
+    ax.set_title(f"(b) best walkers at finer steps ({LADDER[key]})", fontsize=9)
+axes[0, 0].set_ylabel("distance (voxel lengths)")
 paper.save_figure(fig, "fig_side_view_2d_steps")
-by_step = paper.compare_columns(walkers_table, NETWORKS, ["evolved fitness", *STEPS, "smallest, dt to dt/4"])
-paper.save_table(by_step, "table_side_view_steps")
-by_step
-
-# %%
-shown = list(walkers)
-fig, axes = plt.subplots(len(shown), 4, figsize=(11, 1.9 * len(shown)), squeeze=False)
-for row, name in zip(axes, shown):
-    body, tr, cfg = walkers[name]
-    t = np.asarray(tr["t"])
-    picks = np.searchsorted(t, np.linspace(cfg.settle_time, t[-1], 4))
-    picks = np.clip(picks, 0, len(t) - 1)
-    x = tr["pos"][:, :, 0] if tr["pos"].shape[1] else np.zeros((len(t), 1))
-    xlim = (float(x.min()) - 1.5, float(x.max()) + 1.5)
-    top = float(tr["pos"][:, :, 1].max()) + 1.0 if tr["pos"].shape[1] else 2.0
-    dist = render.side_travelled(t, tr["pos"], cfg.settle_time) if tr["pos"].shape[1] else np.zeros(len(t))
-    for ax, f in zip(row, picks):
-        render.side_frame(ax, tr["pos"][f], tr["quads"], tr["cell_type"], xlim=xlim, top=top,
-                          caption=(f"{name}: " if f == picks[0] else "") + f"t = {t[f]:.2f} s, distance {dist[f]:.1f}")
-fig.legend(handles=render.legend_handles(), loc="lower center", ncol=4, fontsize=8, bbox_to_anchor=(0.5, -0.04),
-           frameon=False)
-fig.suptitle("(b) the best walker of each run, seen from the side", fontsize=10)
-fig.tight_layout()
-paper.save_figure(fig, "fig_side_view_2d_walkers")
-best = max(walkers, key=lambda n: walkers_table.set_index("run").loc[n, "at dt"])
-if (gif_dir / f"{best}.gif").exists():
-    display(Image(filename=str(gif_dir / f"{best}.gif")))
+for key, table in walker_tables.items():
+    by_step = paper.compare_columns(table, NETWORKS, ["evolved fitness", *STEPS, "smallest, dt to dt/4"])
+    paper.save_table(by_step, "table_side_view_steps" + SUFFIX[key])
+    print(LADDER[key])
+    display(by_step)
 
 # %% [markdown]
 # ## (c) Regrowth after a cut

@@ -933,23 +933,28 @@ def load_walk_regrow(scale_name: str | None = None, variant: str = "") -> dict:
 
 # --- the side-view world (softregen.sim2d; notebook fig_side_view_2d) -----------------------------
 
-# data/evolution/sidev2_2d_<network>_p<population>_g<generations>_s<seed>: the runs in the world of
-# issue 27 (the side_2d_* runs of issue 15, in the world before it, are not read)
-SIDE_RUNS = "sidev2_2d_"
+# data/evolution/<ladder>_2d_<network>_p<population>_g<generations>_s<seed>: the runs in the world of
+# issue 27 (the side_2d_* runs of issue 15, in the world before it, are not read), by the fitness
+# ladder they were evolved with (data.mk): the top 20 % of a generation scored by the smallest
+# distance over two steps (dt, dt/2) or three (dt, dt/2, dt/4)
+SIDE_LADDERS = {"sidev2": ("over dt and dt/2", "side-view"), "sider3": ("over dt, dt/2 and dt/4", "side-view-robust")}
 SIDE_REGEN = "sidev2_"  # data/regen_evolved/<side-view evolution run>_<network>
 
 
-def load_side_view(scale_name: str | None = None, **toy) -> list[EvolutionRun]:
-    """The side-view evolution runs: ``data/evolution/sidev2_2d_*`` at SCALE=cached (only the
-    finished ones when any is finished), or at SCALE=tiny the toy runs of
-    ``toy_evolution_runs(world="side", **toy)``."""
+def load_side_view(scale_name: str | None = None, *, ladder: str = "sidev2", **toy) -> list[EvolutionRun]:
+    """The side-view evolution runs of one fitness ladder (``SIDE_LADDERS``):
+    ``data/evolution/<ladder>_2d_*`` at SCALE=cached (only the finished ones when any is
+    finished), or at SCALE=tiny the toy runs of ``toy_evolution_runs(world="side", **toy)``."""
     scale_name = scale_name or scale()
+    if ladder not in SIDE_LADDERS:
+        raise ValueError(f"ladder must be one of {', '.join(SIDE_LADDERS)}, got {ladder!r}")
     if scale_name == "tiny":
         return [load_evolution_run(p) for p in toy_evolution_runs(dim=2, world="side", **toy)]
     root = data_dir() / "evolution"
-    paths = sorted(p.parent for p in root.glob(f"{SIDE_RUNS}*_s*/generations.csv"))
+    paths = sorted(p.parent for p in root.glob(f"{ladder}_2d_*_s*/generations.csv"))
     if not paths:
-        raise CacheError(f"no side-view evolution runs under {root}; rebuild them with: make -f data.mk side-view")
+        raise CacheError(f"no {ladder}_2d_* side-view evolution runs under {root}; rebuild them with: "
+                         f"make -f data.mk {SIDE_LADDERS[ladder][1]}")
     runs = [load_evolution_run(p) for p in paths]
     return [r for r in runs if r.finished] or runs
 

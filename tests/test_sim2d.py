@@ -400,6 +400,10 @@ def test_missing_side_view_runs_say_how_to_make_them(tmp_path, monkeypatch):
     monkeypatch.setenv("SOFTREGEN_DATA", str(tmp_path))
     with pytest.raises(paper.CacheError, match="make -f data.mk side-view"):
         paper.load_side_view("cached")
+    with pytest.raises(paper.CacheError, match="make -f data.mk side-view-robust"):
+        paper.load_side_view("cached", ladder="sider3")
+    with pytest.raises(ValueError, match="ladder must be one of sidev2, sider3"):
+        paper.load_side_view("cached", ladder="sidev3")
     with pytest.raises(paper.CacheError, match="make -f data.mk side-view"):
         paper.load_side_regen("cached")
 
