@@ -28,7 +28,11 @@
 # and the step is an eighth of the old one, the finest of `bench/side_view_convergence.py`
 # (at the coarser steps only 48-73 % of the random and evolved bodies that walk came within 10 %
 # of their distance at it). The table of (b) shows whether each evolved walker keeps its
-# distance at finer steps still.
+# distance at finer steps still: many do not (README, the side-view world), so the runs come
+# in two fitness ladders. In both, every body is simulated once and the top 20 % of each
+# generation again at finer steps, scored by the smallest distance: over dt and dt/2 in the
+# `sidev2_*` runs, over dt, dt/2 and dt/4 in the `sider3_*` runs (the "_robust" figures and
+# tables), which chaotic walkers cannot pass on luck at two steps.
 #
 # At `SCALE=cached` the runs are read from `data/evolution/sidev2_2d_*` and
 # `data/regen_evolved/sidev2_*` (`make -f data.mk side-view`; `data/MANIFEST.md` gives their
