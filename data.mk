@@ -263,7 +263,7 @@ $(EVO)/sidev2_%/best.vxa:
 # The same comparison scored over three steps (issue 27, session 14): the top 20 % again at dt/2
 # and dt/4, scored by the smallest of the three distances. The ladder above lets chaotic walkers
 # through: bench/side_view_convergence.py finds best walkers of the sidev2 runs that a 1 % change
-# of step moves by 10-30 %, lucky at both dt and dt/2 (README, the side-view world). Each body of
+# of step moves by 10-100 %, lucky at both dt and dt/2 (README, the side-view world). Each body of
 # the top costs 7 runs at dt instead of 3 (about 1.6x a run's time). Folders
 # sider3_2d_<network>_p<population>_g<generations>_s<seed>; `make -f data.mk side-view-robust`.
 SIDE3_RUNS := $(foreach s,$(SIDE_SEEDS),$(foreach n,ff lstm,$(EVO)/sider3_2d_$(n)_p$(SIDE_POPULATION)_g$(SIDE_GENERATIONS)_s$(s)))
