@@ -76,7 +76,7 @@ build/notebooks/fig_regeneration.ipynb: $(wildcard data/regen/*/eval.json data/r
 build/notebooks/table_similarity.ipynb: $(wildcard data/regen/*/eval.json) $(TARGETS_JSON)
 build/notebooks/table_locomotion_recovery.ipynb: $(wildcard data/regen/*/eval.json) $(TARGETS_JSON)
 build/notebooks/fig_sim_fidelity.ipynb: $(wildcard data/sim_fidelity/*.json)
-build/notebooks/fig_side_view_2d.ipynb: $(wildcard data/evolution/sidev2_2d_*/generations.csv data/evolution/sidev2_2d_*/best_genome.npz \
+build/notebooks/fig_side_view_2d.ipynb: $(wildcard data/evolution/side[vr][23]_2d_*/generations.csv data/evolution/side[vr][23]_2d_*/best_genome.npz \
   data/regen_evolved/sidev2_*/locomotion.json data/regen_evolved/sidev2_*/result.npz)
 build/notebooks/fig_animations.ipynb: $(wildcard data/evolution/2d_ff_p300_g500_s0/best_trajectory.npz \
   data/evolution/3d_ff_p100_g300_s0/best_trajectory.npz data/regen/*/model.pt data/regen/*/config.json)
