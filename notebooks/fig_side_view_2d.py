@@ -176,7 +176,8 @@ for ax, (key, table) in zip(axes[0], walker_tables.items()):
         net = next(k for k, v in NETWORKS.items() if v == w["network"])
         ax.plot(list(STEPS.values()), [w[c] for c in STEPS], "o-", color=COLOURS[net], lw=1, ms=3, alpha=0.7)
     for net, label in NETWORKS.items():
-        ax.plot([], [], "o-", color=COLOURS[net], label=f"{label} ({(table['network'] == label).sum()} runs)")
+        n = int((table["network"] == label).sum())
+        ax.plot([], [], "o-", color=COLOURS[net], label=f"{label} ({n} run{'' if n == 1 else 's'})")
     ax.set_xscale("log", base=2)
     ax.set_xticks(list(STEPS.values()), [k[3:] for k in STEPS])
     ax.set_xlabel("step")
