@@ -77,7 +77,7 @@ build/notebooks/table_similarity.ipynb: $(wildcard data/regen/*/eval.json) $(TAR
 build/notebooks/table_locomotion_recovery.ipynb: $(wildcard data/regen/*/eval.json) $(TARGETS_JSON)
 build/notebooks/fig_sim_fidelity.ipynb: $(wildcard data/sim_fidelity/*.json)
 build/notebooks/fig_side_view_2d.ipynb: $(wildcard data/evolution/side[vr][23]_2d_*/generations.csv data/evolution/side[vr][23]_2d_*/best_genome.npz \
-  data/regen_evolved/sidev2_*/locomotion.json data/regen_evolved/sidev2_*/result.npz)
+  data/regen_evolved/side[vr][23]_*/locomotion.json data/regen_evolved/side[vr][23]_*/result.npz)
 build/notebooks/fig_animations.ipynb: $(wildcard data/evolution/2d_ff_p300_g500_s0/best_trajectory.npz \
   data/evolution/3d_ff_p100_g300_s0/best_trajectory.npz data/regen/*/model.pt data/regen/*/config.json)
 

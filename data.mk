@@ -267,14 +267,25 @@ $(EVO)/sidev2_%/best.vxa:
 # the top costs 7 runs at dt instead of 3 (about 1.6x a run's time). Folders
 # sider3_2d_<network>_p<population>_g<generations>_s<seed>; `make -f data.mk side-view-robust`.
 SIDE3_RUNS := $(foreach s,$(SIDE_SEEDS),$(foreach n,ff lstm,$(EVO)/sider3_2d_$(n)_p$(SIDE_POPULATION)_g$(SIDE_GENERATIONS)_s$(s)))
-.PHONY: side-view-robust
+# The regrowth panel on this ladder's walker too: the run of SIDE3_REGEN_SEED, the ff seed whose
+# best walker is the ladder's best (seed 0's, 27.54 voxel lengths and 28.1-25.9 from dt to dt/8, when
+# it was chosen; see MANIFEST). `make -f data.mk side-view-robust-regen`.
+SIDE3_REGEN_SEED ?= 0
+SIDE3_REGEN := $(REGEN_EVO)/sider3_2d_ff_p$(SIDE_POPULATION)_g$(SIDE_GENERATIONS)_s$(SIDE3_REGEN_SEED)_ff
+.PHONY: side-view-robust side-view-robust-regen
 side-view-robust: $(addsuffix /best.vxa,$(SIDE3_RUNS))
+side-view-robust-regen: $(SIDE3_REGEN)/locomotion.json
 $(EVO)/sider3_%/best.vxa:
 	$(call side_evolve,3)
 
+# $(call side_regen,LADDER): regen-evolve on the best walker of the run LADDER_$*, cut on the left
+side_regen = $(SOFTREGEN) regen-evolve $(firstword $|) --grown-by $(EVO)/$(1)_$*/best_genome.npz --network ff \
+	  --population 1000 --generations $(SIDE_REGEN_GENERATIONS) --damage left --seed 0 --world side --quiet --locomotion \
+	  --out $(@D)
 $(REGEN_EVO)/sidev2_%_ff/locomotion.json: | $(EVO)/sidev2_%/best.vxa
-	$(SOFTREGEN) regen-evolve $(firstword $|) --grown-by $(EVO)/sidev2_$*/best_genome.npz --network ff --population 1000 \
-	  --generations $(SIDE_REGEN_GENERATIONS) --damage left --seed 0 --world side --quiet --locomotion --out $(@D)
+	$(call side_regen,sidev2)
+$(REGEN_EVO)/sider3_%_ff/locomotion.json: | $(EVO)/sider3_%/best.vxa
+	$(call side_regen,sider3)
 
 # --- regrowth while walking (issue 29; notebook fig_regrowth_while_walking) ----------------------
 # Each target grown by its differentiable NCA walks at the paper's 3D settings; at 0.3 s (10

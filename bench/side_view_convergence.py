@@ -21,7 +21,14 @@ simulating, and ``--reference F`` measures against the fraction F instead of the
 1 % change of step moves each distance, the spread of a chaotic body that no finer step removes;
 ``--movers-of CSV`` simulates only the bodies that such a study simulated at its reference
 (the screen's movers), e.g. with ``--solver-iterations 10 --dt-fracs 0.0625 --no-before`` to
-see whether fewer solver passes keep those distances (compare with ``--compare CSV``). Unless ``--no-before``, each body is
+see whether fewer solver passes keep those distances (compare with ``--compare CSV``).
+``--perturb FIELD=R`` adds, at every fraction, the same world with the ``SideConfig`` field
+FIELD (``gravity``, ``friction``, ...) made 1 + R times larger ("perturbed, dt_frac F",
+reported against "dt_frac F"): with R = 1e-6 the model itself barely changes, so a distance
+that such a change moves by more than ``--tol`` is one the robot's own dynamics make sensitive
+(chaos in the model), which no step can make converge; one it leaves alone, but a 1 % change
+of step moves, is sensitive to the integrator.
+Unless ``--no-before``, each body is
 also simulated in the world as it was before issue 27 (``SideConfig.side_2d_v1``: 10 solver
 passes, no self-collision, loose voxels kept) at the first fraction, the cost baseline, and with
 ``--before-reference`` at the last one too (8 times the cost), for that world's own share.
@@ -75,6 +82,23 @@ def share_within(distance: np.ndarray, reference: np.ndarray, tol: float, min_tr
     return float((err <= tol).mean()), float(np.median(err)), int(moving.sum())
 
 
+def parse_perturb(parser, text: str) -> tuple[str, float]:
+    """``FIELD=R`` of ``--perturb``: a float field of ``SideConfig`` and a small relative change."""
+    from dataclasses import fields
+
+    from softregen.sim2d import SideConfig
+
+    floats = sorted(f.name for f in fields(SideConfig) if isinstance(getattr(SideConfig(), f.name), float))
+    field, sep, rel = text.partition("=")
+    try:
+        rel = float(rel)
+    except ValueError:
+        rel = None
+    if not sep or field not in floats or rel is None or not -0.5 < rel < 0.5:
+        parser.error(f"--perturb wants FIELD=R with FIELD one of {', '.join(floats)} and |R| < 0.5, got {text!r}")
+    return field, rel
+
+
 def simulate_all(args, fracs):
     """Every body at every setting, timed alternately; returns the table (also saved to ``--csv``)."""
     import pandas as pd
@@ -84,15 +108,22 @@ def simulate_all(args, fracs):
 
     more = {} if args.solver_iterations is None else {"solver_iterations": args.solver_iterations}
     settings = {f"dt_frac {f:g}": SideConfig.side_2d(dt_frac=f, **more) for f in fracs}
+    if args.perturb:
+        field, rel = args.perturb
+        value = getattr(SideConfig.side_2d(), field) * (1.0 + rel)
+        settings.update({f"perturbed, dt_frac {f:g}": SideConfig.side_2d(dt_frac=f, **{field: value}, **more)
+                         for f in fracs})
     if not args.no_before:
         first = args.before_dt_frac or fracs[0]
         before = (first, fracs[-1]) if args.before_reference else (first,)
         settings.update({f"before, dt_frac {f:g}": SideConfig.side_2d_v1(dt_frac=f) for f in before})
     bodies = bodies_of_runs(args.runs or paper.data_dir() / "evolution") + random_bodies(args.random, args.init_scales, args.seed)
     if args.movers_of:
-        saved = pd.read_csv(args.movers_of)
-        ref = [c for c in saved.columns if c.startswith("dt_frac") and c.endswith(" s")][-1]
-        movers = set(saved["body"][saved[ref].notna()])
+        movers = set()
+        for path in args.movers_of:
+            saved = pd.read_csv(path)
+            ref = [c for c in saved.columns if c.startswith("dt_frac") and c.endswith(" s")][-1]
+            movers |= set(saved["body"][saved[ref].notna()])
         bodies = [(n, b) for n, b in bodies if n in movers]
     evolved = sum(not n.startswith("random_") for n, _ in bodies)
     print(f"{len(bodies)} bodies ({evolved} best of the cached runs, {len(bodies) - evolved} random); "
@@ -140,20 +171,27 @@ def main(argv=None):
                         "largest and one 1 %% below it, the share says how far a 1 %% change of step moves a "
                         "distance: the spread of a chaotic body, which no finer step removes")
     p.add_argument("--before-dt-frac", type=float, default=None, help="the before-world's step (default the first fraction)")
-    p.add_argument("--movers-of", type=Path, default=None, help="only the bodies this saved study simulated at its reference")
+    p.add_argument("--movers-of", type=Path, nargs="+", default=None,
+                   help="only the bodies these saved studies simulated at their reference")
+    p.add_argument("--perturb", default=None, metavar="FIELD=R",
+                   help="also simulate each fraction with the SideConfig float FIELD 1 + R times larger "
+                        "(e.g. gravity=1e-6)")
     p.add_argument("--solver-iterations", type=int, default=None, help="override SideConfig.solver_iterations")
     p.add_argument("--compare", type=Path, default=None,
                    help="a saved study: report each setting here against that study's reference distance")
     args = p.parse_args(argv)
-    if args.random < 0 or (len(args.dt_fracs) < 2 and not args.compare):
-        p.error("--random must be >= 0 and --dt-fracs needs at least two fractions (or --compare)")
+    if args.random < 0 or (len(args.dt_fracs) < 2 and not (args.compare or args.perturb)):
+        p.error("--random must be >= 0 and --dt-fracs needs at least two fractions (or --compare or --perturb)")
+    if args.perturb is not None:
+        args.perturb = parse_perturb(p, args.perturb)
 
     import pandas as pd
 
     fracs = sorted(args.dt_fracs, reverse=True)
     if args.from_csv:
         table = pd.concat([pd.read_csv(f) for f in args.from_csv], ignore_index=True)
-        settings = [c for c in table.columns if c.startswith(("dt_frac", "before")) and not c.endswith((" s", "diverged"))]
+        settings = [c for c in table.columns if c.startswith(("dt_frac", "before", "perturbed"))
+                    and not c.endswith((" s", "diverged"))]
         fracs = sorted({float(c.split()[-1]) for c in settings if c.startswith("dt_frac")}, reverse=True)
         print(f"{len(table)} bodies from {', '.join(map(str, args.from_csv))}")
     else:
@@ -181,7 +219,9 @@ def main(argv=None):
     report = []
     for label in settings:
         ref = f"before, dt_frac {ref_frac:g}" if label.startswith("before") else f"dt_frac {ref_frac:g}"
-        if ref not in table:
+        if label.startswith("perturbed"):  # the same step, unperturbed: what the tiny change of the model does
+            ref = label.removeprefix("perturbed, ")
+        elif ref not in table:
             ref = f"dt_frac {ref_frac:g}"  # the world before, against the new world's reference
         timed = table[table[f"{label} s"].notna()]
         share, median, n = share_within(table[label].to_numpy(), table[ref].to_numpy(), args.tol, args.min_travel)

@@ -34,8 +34,9 @@
 # `sidev2_*` runs, over dt, dt/2 and dt/4 in the `sider3_*` runs (the "_robust" figures and
 # tables), which chaotic walkers cannot pass on luck at two steps.
 #
-# At `SCALE=cached` the runs are read from `data/evolution/sidev2_2d_*` and
-# `data/regen_evolved/sidev2_*` (`make -f data.mk side-view`; `data/MANIFEST.md` gives their
+# At `SCALE=cached` the runs are read from `data/evolution/side{v2,r3}_2d_*` and
+# `data/regen_evolved/side{v2,r3}_*` (`make -f data.mk side-view side-view-robust
+# side-view-robust-regen`; `data/MANIFEST.md` gives their
 # scale, far below the paper's 2D settings of 300 x 500; the `side_2d_*` runs of issue 15, made
 # in the world before, are not shown). Unfinished runs are shown only while none is finished.
 # At `SCALE=tiny` toy runs with a very short simulated time are made in a scratch folder.
@@ -196,7 +197,9 @@ for key, table in walker_tables.items():
 # The left three columns of a walker are removed, and a second growth NCA, evolved by the GA
 # to regrow the original (`regen-evolve`, the paper's section 4.1 on a 2D sheet), runs 10
 # development steps from what is left. Similarity counts the cells of the 7x7 grid whose type
-# matches the original; each body then walks in the side-view world.
+# matches the original; each body then walks in the side-view world. One walker per fitness
+# ladder: the best feed-forward walker of a `sidev2` run and of a `sider3` run (the ladder over
+# three steps, whose walkers keep their distance at finer steps).
 
 # %%
 if SCALE == "tiny":

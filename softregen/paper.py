@@ -938,7 +938,7 @@ def load_walk_regrow(scale_name: str | None = None, variant: str = "") -> dict:
 # ladder they were evolved with (data.mk): the top 20 % of a generation scored by the smallest
 # distance over two steps (dt, dt/2) or three (dt, dt/2, dt/4)
 SIDE_LADDERS = {"sidev2": ("over dt and dt/2", "side-view"), "sider3": ("over dt, dt/2 and dt/4", "side-view-robust")}
-SIDE_REGEN = "sidev2_"  # data/regen_evolved/<side-view evolution run>_<network>
+SIDE_REGEN = tuple(f"{ladder}_" for ladder in SIDE_LADDERS)  # data/regen_evolved/<side-view evolution run>_<network>
 
 
 def load_side_view(scale_name: str | None = None, *, ladder: str = "sidev2", **toy) -> list[EvolutionRun]:
@@ -968,8 +968,9 @@ def best_grown_body(run: EvolutionRun) -> np.ndarray:
 
 
 def load_side_regen(scale_name: str | None = None, *, source: EvolutionRun | None = None) -> dict:
-    """The side-view regrowth runs by name: ``data/regen_evolved/sidev2_*`` at SCALE=cached
-    (``regen-evolve --world side --locomotion`` on a side-view walker, grown by its genome); at
+    """The side-view regrowth runs by name: ``data/regen_evolved/sidev2_*`` and ``sider3_*``
+    (one per fitness ladder) at SCALE=cached (``regen-evolve --world side --locomotion`` on a
+    side-view walker, grown by its genome); at
     SCALE=tiny one toy run (``--tiny``) on the best body of the toy run ``source``."""
     scale_name = scale_name or scale()
     if scale_name == "tiny":
@@ -986,8 +987,8 @@ def load_side_regen(scale_name: str | None = None, *, source: EvolutionRun | Non
                 raise RuntimeError(f"the toy regen-evolve run {folder.name} failed")
         return {folder.name: EvolvedRegenRun(folder.name, folder, None, "the SCALE=tiny notebook remakes it")}
     root = data_dir() / "regen_evolved"
-    runs = {d.name: EvolvedRegenRun(d.name, d) for d in sorted(root.glob(f"{SIDE_REGEN}*"))
-            if (d / FINISHED["regen_evolved"]).exists()}
+    runs = {d.name: EvolvedRegenRun(d.name, d) for d in sorted(root.glob("side*"))
+            if d.name.startswith(SIDE_REGEN) and (d / FINISHED["regen_evolved"]).exists()}
     if not runs:
         raise CacheError(f"no finished side-view regrowth run under {root}; rebuild it with: make -f data.mk side-view")
     return runs

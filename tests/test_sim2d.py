@@ -408,6 +408,23 @@ def test_missing_side_view_runs_say_how_to_make_them(tmp_path, monkeypatch):
         paper.load_side_regen("cached")
 
 
+def test_side_view_regrowth_runs_are_read_for_both_ladders_only_when_finished(tmp_path, monkeypatch):
+    from softregen import paper
+
+    monkeypatch.setenv("SOFTREGEN_DATA", str(tmp_path))
+    root = tmp_path / "regen_evolved"
+    for name, finished in (("sidev2_2d_ff_p20_g16_s0_ff", True), ("sider3_2d_ff_p20_g16_s0_ff", True),
+                           ("sider3_2d_ff_p20_g16_s1_ff", False), ("side_2d_ff_p30_g40_s0_ff", True),
+                           ("biped_ff", True)):
+        (root / name).mkdir(parents=True)
+        if finished:
+            (root / name / "locomotion.json").write_text("{}")
+    runs = paper.load_side_regen("cached")
+    # the world before issue 27 (side_2d_*), an unfinished run and the 3D targets are left out
+    assert list(runs) == ["sider3_2d_ff_p20_g16_s0_ff", "sidev2_2d_ff_p20_g16_s0_ff"]
+    assert set(paper.SIDE_REGEN) == {f"{ladder}_" for ladder in paper.SIDE_LADDERS}
+
+
 def test_a_side_view_fitness_ensemble_halves_the_step():
     from softregen.backends import make_fitness
 
