@@ -3,7 +3,7 @@
     python bench/side_view_convergence.py [--random 200] [--seed 0] [--init-scales 0.1 1.0]
                                           [--dt-fracs 0.5 0.25 0.125 0.0625] [--no-before | --before-reference]
                                           [--csv runs/side_view_convergence.csv] [--from-csv CSV ...]
-                                          [--reference F]
+                                          [--reference F] [--perturb FIELD=R] [--sensitivity CSV ...]
 
 Bodies: the best body of every cached side-view evolution run (``data/evolution/side*_2d_*/
 best.vxa``) and ``--random`` non-empty random 7x7 bodies (the feed-forward growth NCA with
@@ -22,7 +22,9 @@ simulating, and ``--reference F`` measures against the fraction F instead of the
 ``--movers-of CSV`` simulates only the bodies that such a study simulated at its reference
 (the screen's movers), e.g. with ``--solver-iterations 10 --dt-fracs 0.0625 --no-before`` to
 see whether fewer solver passes keep those distances (compare with ``--compare CSV``).
-``--perturb FIELD=R`` adds, at every fraction, the same world with the ``SideConfig`` field
+``--sensitivity CSV ...`` splits the report by such a study: "steady" bodies are those the
+perturbation moves by at most ``--chaos-tol`` (1 %) at every step it was run at, "sensitive"
+the others (bodies it did not study are in neither). ``--perturb FIELD=R`` adds, at every fraction, the same world with the ``SideConfig`` field
 FIELD (``gravity``, ``friction``, ...) made 1 + R times larger ("perturbed, dt_frac F",
 reported against "dt_frac F"): with R = 1e-6 the model itself barely changes, so a distance
 that such a change moves by more than ``--tol`` is one the robot's own dynamics make sensitive
@@ -97,6 +99,20 @@ def parse_perturb(parser, text: str) -> tuple[str, float]:
     if not sep or field not in floats or rel is None or not -0.5 < rel < 0.5:
         parser.error(f"--perturb wants FIELD=R with FIELD one of {', '.join(floats)} and |R| < 0.5, got {text!r}")
     return field, rel
+
+
+def sensitivity_of(paths, chaos_tol: float):
+    """Per body of the ``--perturb`` studies ``paths``: True where the perturbed model's distance
+    differs from the unperturbed one by more than ``chaos_tol`` (relative) at any of their steps."""
+    import pandas as pd
+
+    table = pd.concat([pd.read_csv(f) for f in paths], ignore_index=True).drop_duplicates("body")
+    perturbed = [c for c in table.columns if c.startswith("perturbed") and not c.endswith((" s", "diverged"))]
+    if not perturbed:
+        raise SystemExit(f"side_view_convergence.py: {', '.join(map(str, paths))} holds no --perturb study")
+    change = pd.concat([(table[c] - table[c.removeprefix("perturbed, ")]).abs()
+                        / table[c.removeprefix("perturbed, ")].abs().clip(lower=1e-9) for c in perturbed], axis=1)
+    return pd.Series((change.max(axis=1) > chaos_tol).to_numpy(), index=table["body"]).astype(object)
 
 
 def simulate_all(args, fracs):
@@ -179,6 +195,10 @@ def main(argv=None):
     p.add_argument("--solver-iterations", type=int, default=None, help="override SideConfig.solver_iterations")
     p.add_argument("--compare", type=Path, default=None,
                    help="a saved study: report each setting here against that study's reference distance")
+    p.add_argument("--sensitivity", type=Path, nargs="+", default=None,
+                   help="saved --perturb studies: split the shares into the bodies their perturbation moves by "
+                        "more than --chaos-tol (sensitive) and the others (steady)")
+    p.add_argument("--chaos-tol", type=float, default=0.01)
     args = p.parse_args(argv)
     if args.random < 0 or (len(args.dt_fracs) < 2 and not (args.compare or args.perturb)):
         p.error("--random must be >= 0 and --dt-fracs needs at least two fractions (or --compare or --perturb)")
@@ -216,6 +236,12 @@ def main(argv=None):
     ref_frac = fracs[-1] if args.reference is None else args.reference
     if f"dt_frac {ref_frac:g}" not in table:
         p.error(f"--reference {ref_frac:g} is not one of the study's fractions ({', '.join(f'{f:g}' for f in fracs)})")
+    sensitive = None
+    if args.sensitivity:
+        sensitive = sensitivity_of(args.sensitivity, args.chaos_tol).reindex(table["body"]).to_numpy()
+        print(f"sensitive bodies (a perturbation in {', '.join(map(str, args.sensitivity))} moves their distance by "
+              f"more than {args.chaos_tol:.0%} at some step): {int(np.sum(sensitive == True))} of "  # noqa: E712
+              f"{int(np.sum(pd.notna(sensitive)))} studied; {int(np.sum(pd.isna(sensitive)))} bodies not studied")
     report = []
     for label in settings:
         ref = f"before, dt_frac {ref_frac:g}" if label.startswith("before") else f"dt_frac {ref_frac:g}"
@@ -234,6 +260,12 @@ def main(argv=None):
         evolved = ~table["body"].str.startswith("random_")
         report[-1]["share, best of runs"] = share_within(table[label][evolved].to_numpy(), table[ref][evolved].to_numpy(),
                                                          args.tol, args.min_travel)[0]
+        if sensitive is not None:  # the split by what a tiny change of the model does to each body
+            for name, keep in (("steady", sensitive == False), ("sensitive", sensitive == True)):  # noqa: E712
+                share, _, n = share_within(table[label][keep].to_numpy(), table[ref][keep].to_numpy(), args.tol,
+                                           args.min_travel)
+                report[-1][f"{name} movers"] = n
+                report[-1][f"share, {name}"] = share
     print(pd.DataFrame(report).to_string(index=False, float_format=lambda v: f"{v:.3g}"))
     print(f"load average at the end {os.getloadavg()[0]:.2f} (the machine is shared: only the ratios hold)")
 
