@@ -120,7 +120,7 @@ class RunState:
 
     generations_done: int  # rows of generations.csv
     complete: bool  # evolution complete and the best robot's trajectory written
-    compute_s: float  # seconds of generation compute so far (the sum of generations.csv's wall_s)
+    compute_s: float  # seconds of generation compute so far (generations.csv's wall_s less pauses: compute_walls)
     started: bool
 
 
@@ -139,9 +139,29 @@ def _generation_walls(path: Path) -> list[float]:
     return [float(v) for v in table["wall_s"]]
 
 
+PAUSE_FACTOR = 10.0  # a generation this many times its neighbours' median wall time held a pause
+PAUSE_WINDOW = 21  # the generations around one (itself included) whose median it is held against
+
+
+def compute_walls(walls) -> "np.ndarray":
+    """Each generation's compute, its wall time less any pause: a generation that took more than
+    PAUSE_FACTOR times the median of the PAUSE_WINDOW generations around it (a SIGSTOP while a
+    benchmark ran, a suspended machine) is counted at that median. Genuine costs change slowly
+    (3D bodies shrink over tens of generations; a rescored generation costs at most 1.4x), so
+    the rule leaves them alone."""
+    import numpy as np
+    import pandas as pd
+
+    w = np.asarray(walls, dtype=float)
+    if len(w) == 0:
+        return w
+    median = pd.Series(w).rolling(PAUSE_WINDOW, center=True, min_periods=1).median().to_numpy()
+    return np.where(w > PAUSE_FACTOR * median, median, w)
+
+
 def run_state(run: Run, root) -> RunState:
     path = run.path(root)
-    walls = _generation_walls(path)
+    walls = compute_walls(_generation_walls(path))
     prov = path / "provenance.json"
     evolved = prov.exists() and provenance.read_run_record(prov).get("status") == "complete" \
         and not (path / "checkpoint.npz").exists()
@@ -335,7 +355,8 @@ def status(camp: Campaign, root, runs_per_network: int | None = None):
     complete runs (3D generations are dearest early, while the bodies are large): a run at
     generation g whose complete peers had spent the fraction F(g) of their compute there is
     expected to need spent / F(g) in all; a run not started, the median of its network's complete
-    runs (else of all). Compute is one core's (one simulator thread per run)."""
+    runs (else of all). Compute is one core's (one simulator thread per run), pauses left out
+    (``compute_walls``)."""
     import numpy as np
     import pandas as pd
 
@@ -347,7 +368,7 @@ def status(camp: Campaign, root, runs_per_network: int | None = None):
                      "generation": s.generations_done, "of": camp.generations,
                      "hours_spent": round(s.compute_s / 3600, 2)})
         if s.complete:
-            walls.setdefault(r.network, []).append(np.asarray(_generation_walls(r.path(root))))
+            walls.setdefault(r.network, []).append(compute_walls(_generation_walls(r.path(root))))
     every = [w for ws in walls.values() for w in ws]
     for row in rows:
         peers = walls.get(row["network"]) or every

@@ -130,6 +130,26 @@ def test_status_estimates_from_the_complete_runs_cost_profile(tmp_path):
     assert st.loc[camp.runs()[1].name, "state"] == "not started"
 
 
+def test_compute_leaves_out_a_pause_but_not_a_slow_stretch():
+    walls = np.r_[np.full(30, 60.0), 6870.0, np.full(30, 60.0)]  # a 1.9 h SIGSTOP in one generation
+    assert campaign.compute_walls(walls).sum() == pytest.approx(61 * 60.0)
+    profile = np.r_[np.full(40, 200.0), np.linspace(200.0, 20.0, 40), np.full(40, 20.0)]  # bodies shrink
+    assert np.array_equal(campaign.compute_walls(profile), profile)
+    assert len(campaign.compute_walls([])) == 0
+
+
+def test_status_hours_spent_leave_out_pauses(tmp_path):
+    camp = campaign.Campaign.tiny(runs_per_network=1)
+    a = camp.runs()[0]
+    campaign.run_one(a, tmp_path)
+    csv = a.path(tmp_path) / "generations.csv"
+    t = pd.read_csv(csv)
+    t["wall_s"] = [36.0, 3600.0, 36.0]  # the middle generation paused for an hour
+    t.to_csv(csv, index=False)
+    st = campaign.status(camp, tmp_path).set_index("run")
+    assert st.loc[a.name, "hours_spent"] == pytest.approx(3 * 36.0 / 3600, abs=0.005)
+
+
 def test_cli_campaign_pending_and_errors(tmp_path, capsys):
     root = tmp_path / "evolution"
     assert cli.main(["campaign", "fig3b", "--data", str(root), "--pending", "--runs-per-network", "2"]) == 0
