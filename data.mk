@@ -267,14 +267,15 @@ $(EVO)/sidev2_%/best.vxa:
 # the top costs 7 runs at dt instead of 3 (about 1.6x a run's time). Folders
 # sider3_2d_<network>_p<population>_g<generations>_s<seed>; `make -f data.mk side-view-robust`.
 SIDE3_RUNS := $(foreach s,$(SIDE_SEEDS),$(foreach n,ff lstm,$(EVO)/sider3_2d_$(n)_p$(SIDE_POPULATION)_g$(SIDE_GENERATIONS)_s$(s)))
-# The regrowth panel on this ladder's walker too: the run of SIDE3_REGEN_SEED, the ff seed whose
-# best walker is the ladder's best (seed 0's, 27.54 voxel lengths and 28.1-25.9 from dt to dt/8, when
-# it was chosen; see MANIFEST). `make -f data.mk side-view-robust-regen`.
-SIDE3_REGEN_SEED ?= 0
-SIDE3_REGEN := $(REGEN_EVO)/sider3_2d_ff_p$(SIDE_POPULATION)_g$(SIDE_GENERATIONS)_s$(SIDE3_REGEN_SEED)_ff
+# The regrowth panel on this ladder's walkers too: the runs of SIDE3_REGEN_SEEDS, ff seeds with
+# the ladder's best walkers (seed 0's, 27.54 voxel lengths and 28.1-25.9 from dt to dt/8, the best
+# when two seeds were done; seed 3's, 28.68, the best of four; see MANIFEST).
+# `make -f data.mk side-view-robust-regen`.
+SIDE3_REGEN_SEEDS ?= 0 3
+SIDE3_REGEN := $(foreach s,$(SIDE3_REGEN_SEEDS),$(REGEN_EVO)/sider3_2d_ff_p$(SIDE_POPULATION)_g$(SIDE_GENERATIONS)_s$(s)_ff)
 .PHONY: side-view-robust side-view-robust-regen
 side-view-robust: $(addsuffix /best.vxa,$(SIDE3_RUNS))
-side-view-robust-regen: $(SIDE3_REGEN)/locomotion.json
+side-view-robust-regen: $(addsuffix /locomotion.json,$(SIDE3_REGEN))
 $(EVO)/sider3_%/best.vxa:
 	$(call side_evolve,3)
 
