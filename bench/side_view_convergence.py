@@ -22,15 +22,15 @@ simulating, and ``--reference F`` measures against the fraction F instead of the
 ``--movers-of CSV`` simulates only the bodies that such a study simulated at its reference
 (the screen's movers), e.g. with ``--solver-iterations 10 --dt-fracs 0.0625 --no-before`` to
 see whether fewer solver passes keep those distances (compare with ``--compare CSV``).
-``--sensitivity CSV ...`` splits the report by such a study: "steady" bodies are those the
-perturbation moves by at most ``--chaos-tol`` (1 %) at every step it was run at, "sensitive"
-the others (bodies it did not study are in neither). ``--perturb FIELD=R`` adds, at every fraction, the same world with the ``SideConfig`` field
+``--perturb FIELD=R`` adds, at every fraction, the same world with the ``SideConfig`` field
 FIELD (``gravity``, ``friction``, ...) made 1 + R times larger ("perturbed, dt_frac F",
 reported against "dt_frac F"): with R = 1e-6 the model itself barely changes, so a distance
 that such a change moves by more than ``--tol`` is one the robot's own dynamics make sensitive
 (chaos in the model), which no step can make converge; one it leaves alone, but a 1 % change
-of step moves, is sensitive to the integrator.
-Unless ``--no-before``, each body is
+of step moves, is sensitive to the integrator. ``--sensitivity CSV ...`` splits the report by
+such a study: "steady" bodies are those the perturbation moves by at most ``--chaos-tol``
+(1 %) at every step it was run at, "sensitive" the others (bodies it did not study are in
+neither). Unless ``--no-before``, each body is
 also simulated in the world as it was before issue 27 (``SideConfig.side_2d_v1``: 10 solver
 passes, no self-collision, loose voxels kept) at the first fraction, the cost baseline, and with
 ``--before-reference`` at the last one too (8 times the cost), for that world's own share.
