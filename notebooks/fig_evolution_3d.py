@@ -36,7 +36,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from softregen import evolve, render
+from softregen import evolve, morphology, render
 
 REBUILD = "make -f data.mk paper-fig4b"
 LONG_RUNS = ("3d_ff_p100_g300_s0",)  # at the paper's scale, kept out of (b)
@@ -97,11 +97,19 @@ paper.fitness_figure(runs, NETWORKS, COLOURS, "fig4b_fitness_3d", title="(b) 3D 
 # found, and a three-dimensional group (section 3.2). Our rule (`softregen.morphology.body_group`):
 # a body is planar when it is one voxel thick along some axis (its bounding box is one voxel
 # along x, y or z), three-dimensional otherwise. Each run's best body, with its group, and the
-# counts per network.
+# counts per network over the finished runs: an unfinished run's best so far is drawn (starred)
+# but counted apart, since its body may still change.
 
 # %%
 gallery = paper.best_robots_gallery(runs, NETWORKS, "fig4d_best_robots_3d", title="(d) each run's best robot, 3D")
-groups = gallery.groupby(["network", "group"]).size().unstack(fill_value=0)
+finished = gallery[gallery["finished"]]
+kinds = [morphology.PLANAR, morphology.THREE_D]
+kinds += sorted(set(finished["group"]) - set(kinds))  # "empty", should a run end on no body
+groups = pd.crosstab(finished["network"], finished["group"]).reindex(
+    index=list(dict.fromkeys(gallery["network"])), columns=kinds, fill_value=0)
+groups["unfinished (not counted)"] = (~gallery["finished"]).groupby(gallery["network"]).sum().reindex(
+    groups.index, fill_value=0)
+groups = groups.rename_axis(index="network", columns=None)
 paper.save_table(groups.reset_index(), "fig4d_groups_3d")
 groups
 
