@@ -102,14 +102,10 @@ paper.fitness_figure(runs, NETWORKS, COLOURS, "fig4b_fitness_3d", title="(b) 3D 
 
 # %%
 gallery = paper.best_robots_gallery(runs, NETWORKS, "fig4d_best_robots_3d", title="(d) each run's best robot, 3D")
-finished = gallery[gallery["finished"]]
+counted = gallery["group"].where(gallery["finished"], "unfinished (not counted)")
 kinds = [morphology.PLANAR, morphology.THREE_D]
-kinds += sorted(set(finished["group"]) - set(kinds))  # "empty", should a run end on no body
-groups = pd.crosstab(finished["network"], finished["group"]).reindex(
-    index=list(dict.fromkeys(gallery["network"])), columns=kinds, fill_value=0)
-groups["unfinished (not counted)"] = (~gallery["finished"]).groupby(gallery["network"]).sum().reindex(
-    groups.index, fill_value=0)
-groups = groups.rename_axis(index="network", columns=None)
+groups = pd.crosstab(gallery["network"], counted).reindex(  # both groups always shown; "empty" too, should it occur
+    columns=kinds + sorted(set(counted) - set(kinds)), fill_value=0).rename_axis(columns=None)
 paper.save_table(groups.reset_index(), "fig4d_groups_3d")
 groups
 
