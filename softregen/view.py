@@ -268,7 +268,7 @@ _POST_SCRIPT = """
     Plotly.animate(gd, [frames[f].name], {mode: 'immediate', frame: {duration: 0, redraw: true},
                                           transition: {duration: 0}});
   } else if (hash.indexOf('autoplay') >= 0 && frames.length) {
-    var upto = hash.match(/autoplay=(\d+)/);  // '#autoplay=N': play frames 0 to N, then stop
+    var upto = hash.match(/autoplay=(\\d+)/);  // '#autoplay=N': play frames 0 to N, then stop
     var names = upto ? frames.slice(0, parseInt(upto[1], 10) + 1).map(function (f) { return f.name; }) : null;
     Plotly.animate(gd, names, {frame: {duration: FRAME_MS, redraw: true}, fromcurrent: !upto,
                                transition: {duration: 0}});
