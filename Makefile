@@ -66,7 +66,7 @@ build/notebooks/table_paper_comparison.ipynb: $(REGEN_EVOLVED) $(wildcard data/e
 build/notebooks/fig_evolution_2d.ipynb: $(wildcard data/evolution/2d_*/generations.csv data/evolution/demo_2d_*/generations.csv \
   data/evolution/2d_*/best_trajectory.npz data/evolution/demo_2d_*/best_trajectory.npz)
 build/notebooks/fig_evolution_3d.ipynb: $(wildcard data/evolution/3d_*/generations.csv data/evolution/3d_*/best_trajectory.npz \
-  data/evolution/robust_3d_*/generations.csv data/evolution/robust_3d_*/best.npz)
+  data/evolution/robust_3d_*/generations.csv data/evolution/robust_3d_*/best_trajectory.npz)
 build/notebooks/fig_targets.ipynb: $(TARGETS_JSON) $(wildcard data/morphologies/targets_candidates.csv data/regen/*/config.json \
   data/evolution/robust_*/generations.csv)
 build/notebooks/fig_training_curves.ipynb: $(wildcard data/regen/*/loss.csv data/regen/*/summary.json) $(TARGETS_JSON)
