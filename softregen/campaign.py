@@ -349,20 +349,26 @@ def _submit(remote, r: Run, path: Path, generations: int):
 
 # --- status -----------------------------------------------------------------------------------
 
+PACE_WINDOW = 20  # the generations of an unfinished run whose compute sets its pace in status
+
+
 def status(camp: Campaign, root, runs_per_network: int | None = None):
     """One row per run of the design: generations done, compute hours spent, the estimate of the
     hours left; and the campaign's total. A run's hours left follow the cost profile of the
-    complete runs (3D generations are dearest early, while the bodies are large): a run at
-    generation g whose complete peers had spent the fraction F(g) of their compute there is
-    expected to need spent / F(g) in all; a run not started, the median of its network's complete
-    runs (else of all). Compute is one core's (one simulator thread per run), pauses left out
-    (``compute_walls``)."""
+    complete runs (3D generations are dearest early, while the bodies are large), scaled to the
+    run's own pace: each complete peer's compute after generation g, times the run's compute over
+    its last PACE_WINDOW generations over the peer's over the same generations; the median over
+    the peers of its network (else of all). A run whose bodies stay larger than its peers' is so
+    expected to stay dearer. A run not started: the median total of those peers. Compute is one
+    core's (one simulator thread per run), pauses left out (``compute_walls``)."""
     import numpy as np
     import pandas as pd
 
-    rows, walls = [], {}
+    rows, walls, paces = [], {}, {}
     for r in camp.runs(runs_per_network):
         s = run_state(r, root)
+        if s.started and not s.complete and s.generations_done:
+            paces[r.name] = compute_walls(_generation_walls(r.path(root)))[-PACE_WINDOW:]
         rows.append({"campaign": camp.name, "run": r.name, "network": r.network, "seed": r.seed,
                      "state": "complete" if s.complete else "unfinished" if s.started else "not started",
                      "generation": s.generations_done, "of": camp.generations,
@@ -376,13 +382,11 @@ def status(camp: Campaign, root, runs_per_network: int | None = None):
         if row["state"] == "complete":
             left = 0.0
         elif peers:
-            totals = [w.sum() for w in peers]
-            if row["generation"]:
-                frac = float(np.median([w[:row["generation"]].sum() / w.sum() for w in peers]))
-                total = row["hours_spent"] * 3600 / frac if frac > 0.02 else float(np.median(totals))
-                left = max(total - row["hours_spent"] * 3600, 0.0) / 3600
-            else:
-                left = float(np.median(totals)) / 3600
+            g = row["generation"]
+            own = paces.get(row["run"])
+            lefts = [w[g:].sum() * own.sum() / w[g - len(own):g].sum()
+                     for w in peers if own is not None and w[g - len(own):g].sum() > 0]
+            left = float(np.median(lefts if lefts else [w.sum() for w in peers])) / 3600
         row["hours_left"] = None if left is None else round(left, 2)
     return pd.DataFrame(rows)
 

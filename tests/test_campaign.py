@@ -130,6 +130,24 @@ def test_status_estimates_from_the_complete_runs_cost_profile(tmp_path):
     assert st.loc[camp.runs()[1].name, "state"] == "not started"
 
 
+def test_status_scales_the_profile_to_the_runs_own_recent_pace(tmp_path, monkeypatch):
+    camp = campaign.Campaign.tiny(runs_per_network=2)
+    a, b = camp.runs()[0], camp.runs()[2]  # ff s0 complete, ff s1 at 2 of 3 generations
+    campaign.run_one(a, tmp_path)
+    campaign.run_one(b, tmp_path, stop_after=2)
+    for run, walls in [(a, [3000.0, 1000.0, 1000.0]), (b, [3000.0, 7000.0])]:
+        csv = run.path(tmp_path) / "generations.csv"
+        t = pd.read_csv(csv)
+        t["wall_s"] = walls
+        t.to_csv(csv, index=False)
+    monkeypatch.setattr(campaign, "PACE_WINDOW", 1)
+    # its last generation cost 7x the peer's, so the peer's last 1000 s cost it 7000 s (the
+    # fraction of the peer's compute spent by generation 2 alone would say 2500 s)
+    st = campaign.status(camp, tmp_path).set_index("run")
+    assert st.loc[b.name, "hours_left"] == pytest.approx(7000 / 3600, abs=0.006)
+    assert st.loc[camp.runs()[1].name, "hours_left"] == pytest.approx(5000 / 3600, abs=0.006)  # not started
+
+
 def test_compute_leaves_out_a_pause_but_not_a_slow_stretch():
     walls = np.r_[np.full(30, 60.0), 6870.0, np.full(30, 60.0)]  # a 1.9 h SIGSTOP in one generation
     assert campaign.compute_walls(walls).sum() == pytest.approx(61 * 60.0)
