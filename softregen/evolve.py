@@ -595,14 +595,15 @@ def _run_locked(config, seed, out: Path, backend, progress, stop_after, backend_
         return out  # nothing left to do
     session = {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "code_version": provenance.code_version(),
                "machine": provenance.machine(), "backend": backend_info or {"name": getattr(backend, "name", "local")}}
-    prov.setdefault("sessions", []).append(session)
-    prov["status"] = "running"
     if (out / "checkpoint.npz").exists():  # read before anything is written: a bad one changes nothing
         p = _load_checkpoint(out, config)
     else:
         p = _Progress(state=ga.init(params, gcfg.num_params, seed), rows=[], best_fitness=[],
                       best_distance=[], best_morphology=[], best_genome_id=[], genomes=[], elapsed_s=0.0,
                       fitness_history=[])
+    _close_killed_session(prov, p)
+    prov.setdefault("sessions", []).append(session)
+    prov["status"] = "running"
     provenance.atomic_write_json(prov_path, prov)
     start = p.state.generation
     own_backend = backend is None
@@ -610,9 +611,16 @@ def _run_locked(config, seed, out: Path, backend, progress, stop_after, backend_
     t_session = time.perf_counter()
     bar = tqdm(total=config.generations, initial=start, disable=not progress, unit="gen",
                desc=f"evolve {config.dim}D {config.network} seed {seed}")
+    def record_session():  # after every checkpoint, so a hard kill loses at most one generation's record
+        session["generations"] = [start, p.state.generation]
+        session["wall_s"] = round(time.perf_counter() - t_session, 3)
+        prov["wall_s"] = round(sum(s.get("wall_s", 0.0) for s in prov["sessions"]), 3)
+        prov["generation_s_total"] = round(p.elapsed_s, 3)
+        provenance.atomic_write_json(prov_path, prov)
+
     try:
         with provenance.sigterm_requests() as interrupted:  # a SIGTERM stops after this generation
-            _generations(config, p, out, gcfg, params, backend, bar, stop_after, interrupted)
+            _generations(config, p, out, gcfg, params, backend, bar, stop_after, interrupted, record_session)
     finally:
         bar.close()
         if own_backend:
@@ -635,8 +643,32 @@ def _run_locked(config, seed, out: Path, backend, progress, stop_after, backend_
     return out
 
 
-def _generations(config, p: _Progress, out: Path, gcfg, params, backend, bar, stop_after, interrupted) -> None:
-    """The generations of one session, each checkpointed; ``p`` advances in place."""
+def _close_killed_session(prov: dict, p: _Progress) -> None:
+    """Complete the records of sessions that never ended cleanly (the machine shut down, a
+    SIGKILL, a crash): a session's generations run from where the one before it ended to where
+    the next one began (for the last, to the checkpoint's generation), and its wall time is at
+    least those generations' compute from the table. Clean records are left as they are."""
+    sessions = prov.get("sessions", [])
+    for i, s in enumerate(sessions):
+        last = i == len(sessions) - 1
+        unended = "generations" not in s or (last and prov.get("status") == "running")
+        if not unended:
+            continue
+        begun = s["generations"][0] if "generations" in s else (
+            sessions[i - 1]["generations"][1] if i and "generations" in sessions[i - 1] else 0 if not i else None)
+        end = p.state.generation if last else sessions[i + 1].get("generations", [None])[0]
+        if begun is None or end is None:
+            continue  # its neighbours' records are missing too: nothing to recover it from
+        s["generations"] = [begun, end]
+        table_s = sum(float(r.get("wall_s", 0.0)) for r in p.rows[begun:end])
+        s["wall_s"] = round(max(float(s.get("wall_s", 0.0)), table_s), 3)
+        s["stopped_by"] = "no clean stop (killed or crashed); its record was completed from the checkpoint"
+    prov["wall_s"] = round(sum(s.get("wall_s", 0.0) for s in sessions), 3)
+
+
+def _generations(config, p: _Progress, out: Path, gcfg, params, backend, bar, stop_after, interrupted,
+                 record_session) -> None:
+    """The generations of one session, each checkpointed and recorded; ``p`` advances in place."""
     done = 0
     while p.state.generation < config.generations:
         if (stop_after is not None and done >= stop_after) or interrupted:
@@ -696,6 +728,7 @@ def _generations(config, p: _Progress, out: Path, gcfg, params, backend, bar, st
                 distance=ev.distance, diverged=ev.diverged, morphology=bodies))
         _write_views(out, p, gcfg)
         _save_checkpoint(out, p, gcfg.body_shape, gcfg.num_params)
+        record_session()
         done += 1
         bar.update(1)
         bar.set_postfix(best=f"{p.rows[-1]['best']:.3f}", mean=f"{p.rows[-1]['mean']:.3f}")

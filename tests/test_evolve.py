@@ -148,6 +148,45 @@ def test_a_sigterm_stops_after_the_generation_and_the_cli_says_so(tmp_path, monk
     _assert_same(_results(tmp_path / "full"), _results(tmp_path / "part"))
 
 
+def test_a_session_that_never_ends_cleanly_keeps_its_record(tmp_path, monkeypatch):
+    config = _config(generations=6)
+    out = tmp_path / "run"
+    saved, save, grow = [], evolve._save_checkpoint, growth.grow
+
+    def count_saves(*a, **k):
+        saved.append(1)
+        return save(*a, **k)
+
+    def grow_then_die(*a, **k):  # the process dies inside generation 3, as on a machine shutdown
+        if len(saved) == 3:
+            raise KeyboardInterrupt
+        return grow(*a, **k)
+
+    monkeypatch.setattr(evolve, "_save_checkpoint", count_saves)
+    monkeypatch.setattr(evolve.growth, "grow", grow_then_die)
+    with pytest.raises(KeyboardInterrupt):
+        evolve.run(config, 5, out, progress=False)
+    prov = json.loads((out / "provenance.json").read_text())
+    assert prov["status"] == "running" and prov["sessions"][-1]["generations"] == [0, 3]
+    assert prov["sessions"][-1]["wall_s"] > 0  # kept after every generation, not only at the end
+    monkeypatch.setattr(evolve.growth, "grow", grow)
+    evolve.run(config, 5, out, progress=False, stop_after=1)
+    prov = json.loads((out / "provenance.json").read_text())
+    assert [s["generations"] for s in prov["sessions"]] == [[0, 3], [3, 4]]
+    assert "no clean stop" in prov["sessions"][0]["stopped_by"] and "stopped_by" not in prov["sessions"][1]
+    # a record from before sessions were kept per generation: the killed session has no generations
+    del prov["sessions"][1]["generations"], prov["sessions"][1]["wall_s"]
+    prov["status"] = "running"
+    (out / "provenance.json").write_text(json.dumps(prov))
+    evolve.run(config, 5, out, progress=False)
+    prov = json.loads((out / "provenance.json").read_text())
+    table = pd.read_csv(out / "generations.csv")
+    assert [s["generations"] for s in prov["sessions"]] == [[0, 3], [3, 4], [4, 6]]
+    assert prov["sessions"][1]["wall_s"] == pytest.approx(table["wall_s"][3], abs=1e-3)
+    assert prov["status"] == "complete"
+    assert prov["wall_s"] == pytest.approx(sum(s["wall_s"] for s in prov["sessions"]), abs=1e-2)
+
+
 def test_elites_are_not_re_evaluated_and_reuse_changes_nothing(tmp_path):
     config = _config(population=10, generations=4)
     a = evolve.run(config, 2, tmp_path / "a", progress=False)
