@@ -1025,7 +1025,7 @@ def _progress_row(step: str, path: Path, done: int, total: int, unit: str, per: 
     left = None if complete or per is None else per * (total - done) / 3600
     state = "complete" if complete else ("unfinished" if done else "not started")
     return {"step": step, "run": path.name, "state": state,
-            "done": done, "of": total, "unit": unit, "s_per_unit": None if per is None else round(per, 2),
+            "done": done, "of": total, "unit": unit, "s_per_unit": None if per is None else float(f"{per:.3g}"),  # 3 digits: a toy run's are milliseconds
             "hours_spent": None if spent_s is None else round(spent_s / 3600, 4),
             "hours_left": None if left is None else round(left, 2)}
 

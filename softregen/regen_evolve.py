@@ -278,12 +278,30 @@ def run(config: RegenEvolutionConfig, task: RegenTask, seed: int, out, *, progre
         state, history, rows, elapsed = ga.init(params, gcfg.num_params, seed), [], [], 0.0
         best = np.zeros(gcfg.num_params, np.float32)  # best-ever genome (rows hold its fitness)
     t_session = time.perf_counter()
-    session_code = provenance.code_version()  # the code this session runs (the tree may change before it ends)
+    start = state.generation
+    sessions = prov.setdefault("sessions", [])
+    if prov.get("status") == "running" and sessions:  # the last session never ended (machine shut down, a kill)
+        sessions[-1]["generations"] = [sessions[-1].get("generations", [start])[0], start]
+        sessions[-1]["stopped_by"] = "no clean stop (killed or crashed); its record was kept at each checkpoint"
+    # the code this session runs (the tree may change before it ends)
+    session = {"code_version": provenance.code_version(), "generations": [start, start], "wall_s": 0.0}
+    sessions.append(session)
+    prov["status"] = "running"
+
+    def record_session(generation: int, elapsed: float):  # at every checkpoint, so a kill keeps the record
+        session["generations"] = [start, generation]
+        session["wall_s"] = round(time.perf_counter() - t_session, 3)
+        prov["wall_s"] = round(sum(s["wall_s"] for s in sessions), 3)
+        prov["generation_s_total"] = round(elapsed, 3)
+        provenance.atomic_write_json(prov_path, prov)
+
+    record_session(start, elapsed)
     bar = tqdm(total=config.generations, initial=state.generation, disable=not progress, unit="gen",
                desc=f"regen-evolve {target_name or ''} {config.network} seed {seed}")
     with provenance.sigterm_requests() as interrupted:  # a SIGTERM stops after this generation
         state, rows, best, elapsed, done = _generations(config, task, out, (state, history, rows, best, elapsed),
-                                                        bar, stop_after, interrupted, reevaluate_elites, params)
+                                                        bar, stop_after, interrupted, reevaluate_elites, params,
+                                                        record_session)
     bar.close()
     # Only a checkpointed generation counts: a stopped session resumes from the last one.
     if state.generation < config.generations:
@@ -297,17 +315,16 @@ def run(config: RegenEvolutionConfig, task: RegenTask, seed: int, out, *, progre
             best_matches=np.float64(max(r["best"] for r in rows)), grid_cells=np.int64(task.grid_cells)))
         (out / "checkpoint.npz").unlink(missing_ok=True)
         prov["status"] = "complete"
-    prov.setdefault("sessions", []).append({"code_version": session_code,
-                                            "wall_s": round(time.perf_counter() - t_session, 3),
-                                            "generations_done": done,
-                                            **({"stopped_by": "SIGTERM"} if interrupted else {})})
-    prov["wall_s"] = round(sum(s["wall_s"] for s in prov["sessions"]), 3)
-    prov["generation_s_total"] = round(elapsed, 3)
-    provenance.atomic_write_json(prov_path, prov)
+    session["generations_done"] = done
+    if interrupted:
+        session["stopped_by"] = "SIGTERM"
+    record_session(_checkpointed_generation(out) if state.generation < config.generations else state.generation,
+                   elapsed)
     return out
 
 
-def _generations(config, task, out: Path, progress, bar, stop_after, interrupted, reevaluate_elites, params):
+def _generations(config, task, out: Path, progress, bar, stop_after, interrupted, reevaluate_elites, params,
+                 record_session):
     """The generations of one session; returns (state, rows, best, elapsed, generations done).
     A SIGTERM ends the session after the generation it came in, checkpointed. ``history``
     (in ``progress``) gains each generation's fitness, as given to ``tell``."""
@@ -317,6 +334,7 @@ def _generations(config, task, out: Path, progress, bar, stop_after, interrupted
         if interrupted:
             if _checkpointed_generation(out) != state.generation:
                 _checkpoint(out, state, history, rows, best, elapsed)
+                record_session(state.generation, elapsed)
             break
         t0 = time.perf_counter()
         genomes = ga.ask(state)
@@ -336,6 +354,7 @@ def _generations(config, task, out: Path, progress, bar, stop_after, interrupted
         bar.set_postfix(best=f"{fit[b]:.0f}/{task.grid_cells}")
         if state.generation % config.checkpoint_every == 0 or state.generation == config.generations:
             _checkpoint(out, state, history, rows, best, elapsed)
+            record_session(state.generation, elapsed)
     return state, rows, best, elapsed, done
 
 

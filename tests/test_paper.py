@@ -334,7 +334,7 @@ def test_pipeline_status_says_how_far_each_run_got(monkeypatch, tmp_path):
         "unfinished", 2, rcfg.generations)
     # its rate is the checkpoint's compute over the generations it holds
     assert t.loc["biped_ff", "s_per_unit"] == pytest.approx(
-        round(regen_evolve.checkpointed_seconds(tmp_path / "regen_evolved" / "biped_ff") / 2, 2))
+        regen_evolve.checkpointed_seconds(tmp_path / "regen_evolved" / "biped_ff") / 2, rel=5e-3)
     # the compute spent so far: the checkpoint's, the generations' wall time, the training's
     assert t.loc["biped_ff", "hours_spent"] == pytest.approx(
         round(regen_evolve.checkpointed_seconds(tmp_path / "regen_evolved" / "biped_ff") / 3600, 4))

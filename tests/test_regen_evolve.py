@@ -135,6 +135,31 @@ def test_a_session_records_the_code_it_started_with(body, tmp_path, monkeypatch)
     assert [s["code_version"] for s in prov["sessions"]] == ["started"]
 
 
+def test_a_session_that_never_ends_cleanly_keeps_its_record(body, tmp_path, monkeypatch):
+    cfg = regen_evolve.RegenEvolutionConfig.tiny(generations=6)  # checkpoints every 2 generations
+    task = regen_evolve.start_from_body(body, "left")
+    calls, evaluate = [], regen_evolve.evaluate
+
+    def evaluate_then_die(*a, **k):  # the process dies in generation 3, as on a machine shutdown
+        calls.append(1)
+        if len(calls) == 4:
+            raise KeyboardInterrupt
+        return evaluate(*a, **k)
+
+    monkeypatch.setattr(regen_evolve, "evaluate", evaluate_then_die)
+    with pytest.raises(KeyboardInterrupt):
+        regen_evolve.run(cfg, task, 2, tmp_path, progress=False)
+    prov = json.loads((tmp_path / "provenance.json").read_text())
+    assert prov["status"] == "running" and prov["sessions"][-1]["generations"] == [0, 2]
+    assert prov["sessions"][-1]["wall_s"] > 0
+    monkeypatch.setattr(regen_evolve, "evaluate", evaluate)
+    regen_evolve.run(cfg, task, 2, tmp_path, progress=False)
+    prov = json.loads((tmp_path / "provenance.json").read_text())
+    assert [s["generations"] for s in prov["sessions"]] == [[0, 2], [2, 6]]
+    assert "no clean stop" in prov["sessions"][0]["stopped_by"] and "stopped_by" not in prov["sessions"][1]
+    assert prov["status"] == "complete" and prov["sessions"][1]["generations_done"] == 4
+
+
 def test_unknown_damage_is_rejected():
     with pytest.raises(ValueError, match="unknown damage"):
         regen_evolve.RegenEvolutionConfig(damage="middle")
