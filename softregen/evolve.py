@@ -626,12 +626,8 @@ def _run_locked(config, seed, out: Path, backend, progress, stop_after, backend_
         if own_backend:
             backend.close()
 
-    session["generations"] = [start, p.state.generation]
-    session["wall_s"] = round(time.perf_counter() - t_session, 3)
     if interrupted:
         session["stopped_by"] = "SIGTERM"
-    prov["wall_s"] = round(sum(s.get("wall_s", 0.0) for s in prov["sessions"]), 3)
-    prov["generation_s_total"] = round(p.elapsed_s, 3)
     if p.state.generation >= config.generations:
         if config.generations == 0:
             _write_views(out, p, gcfg)
@@ -639,7 +635,7 @@ def _run_locked(config, seed, out: Path, backend, progress, stop_after, backend_
         prov["status"] = "complete"
     else:
         prov["status"] = "stopped"
-    provenance.atomic_write_json(prov_path, prov)
+    record_session()
     return out
 
 
@@ -654,8 +650,12 @@ def _close_killed_session(prov: dict, p: _Progress) -> None:
         unended = "generations" not in s or (last and prov.get("status") == "running")
         if not unended:
             continue
-        begun = s["generations"][0] if "generations" in s else (
-            sessions[i - 1]["generations"][1] if i and "generations" in sessions[i - 1] else 0 if not i else None)
+        if "generations" in s:
+            begun = s["generations"][0]
+        elif i == 0:
+            begun = 0
+        else:
+            begun = sessions[i - 1].get("generations", [None, None])[1]
         end = p.state.generation if last else sessions[i + 1].get("generations", [None])[0]
         if begun is None or end is None:
             continue  # its neighbours' records are missing too: nothing to recover it from

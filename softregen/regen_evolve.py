@@ -318,8 +318,7 @@ def run(config: RegenEvolutionConfig, task: RegenTask, seed: int, out, *, progre
     session["generations_done"] = done
     if interrupted:
         session["stopped_by"] = "SIGTERM"
-    record_session(_checkpointed_generation(out) if state.generation < config.generations else state.generation,
-                   elapsed)
+    record_session(session["generations"][1], elapsed)  # the last checkpointed generation
     return out
 
 
