@@ -611,12 +611,9 @@ def _run_locked(config, seed, out: Path, backend, progress, stop_after, backend_
     t_session = time.perf_counter()
     bar = tqdm(total=config.generations, initial=start, disable=not progress, unit="gen",
                desc=f"evolve {config.dim}D {config.network} seed {seed}")
-    def record_session():  # after every checkpoint, so a hard kill loses at most one generation's record
-        session["generations"] = [start, p.state.generation]
-        session["wall_s"] = round(time.perf_counter() - t_session, 3)
-        prov["wall_s"] = round(sum(s.get("wall_s", 0.0) for s in prov["sessions"]), 3)
-        prov["generation_s_total"] = round(p.elapsed_s, 3)
-        provenance.atomic_write_json(prov_path, prov)
+    def record_session():  # after every checkpoint
+        provenance.record_session(prov_path, prov, session, [start, p.state.generation],
+                                  time.perf_counter() - t_session, p.elapsed_s)
 
     try:
         with provenance.sigterm_requests() as interrupted:  # a SIGTERM stops after this generation

@@ -109,6 +109,17 @@ def atomic_write_json(path, obj) -> Path:
     return atomic_write_text(path, json.dumps(to_jsonable(obj), indent=2, sort_keys=False) + "\n")
 
 
+def record_session(path, prov: dict, session: dict, generations, session_s: float, generation_s_total: float) -> Path:
+    """Write a run's provenance with its current session's generations [start, end) and wall time,
+    and the run's totals. Runs call it after every checkpoint, so a hard kill loses at most one
+    generation's record."""
+    session["generations"] = list(generations)
+    session["wall_s"] = round(session_s, 3)
+    prov["wall_s"] = round(sum(s.get("wall_s", 0.0) for s in prov["sessions"]), 3)
+    prov["generation_s_total"] = round(generation_s_total, 3)
+    return atomic_write_json(path, prov)
+
+
 def atomic_torch_save(obj, path) -> Path:
     """``torch.save`` to a temporary file, then rename into place."""
     import io

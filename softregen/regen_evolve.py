@@ -288,12 +288,9 @@ def run(config: RegenEvolutionConfig, task: RegenTask, seed: int, out, *, progre
     sessions.append(session)
     prov["status"] = "running"
 
-    def record_session(generation: int, elapsed: float):  # at every checkpoint, so a kill keeps the record
-        session["generations"] = [start, generation]
-        session["wall_s"] = round(time.perf_counter() - t_session, 3)
-        prov["wall_s"] = round(sum(s["wall_s"] for s in sessions), 3)
-        prov["generation_s_total"] = round(elapsed, 3)
-        provenance.atomic_write_json(prov_path, prov)
+    def record_session(generation: int, elapsed: float):  # at every checkpoint
+        provenance.record_session(prov_path, prov, session, [start, generation], time.perf_counter() - t_session,
+                                  elapsed)
 
     record_session(start, elapsed)
     bar = tqdm(total=config.generations, initial=state.generation, disable=not progress, unit="gen",
