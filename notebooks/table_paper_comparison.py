@@ -32,15 +32,17 @@ SCALE = paper.scale()
 import numpy as np
 import pandas as pd
 
-from softregen import damage, damage_sweep, paper_values
+from softregen import campaign, damage, damage_sweep, paper_values
 
 NETWORKS = {"ff": "feed forward", "lstm": "recurrent"}
-if SCALE == "tiny":
-    toy = dict(name="table_paper_comparison", networks={"ff": "ff"}, seeds=(0,), population=4, generations=2)
-    evolution = {2: paper.load_evolution(2, SCALE, sim_time=0.03, settle_time=0.02, **toy),
-                 3: paper.load_evolution(3, SCALE, sim_time=0.01, settle_time=0.005, **toy)}
-else:
-    evolution = {dim: paper.load_evolution(dim, SCALE) for dim in (2, 3)}
+# The campaigns of Figs. 3b and 4b (softregen.campaign) and the network the paper found fitter;
+# at SCALE=tiny one short toy run stands in for each.
+CAMPAIGNS = {2: ("fig3b", "lstm"), 3: ("fig4b", "ff")}
+toy = {2: dict(sim_time=0.03, settle_time=0.02), 3: dict(sim_time=0.01, settle_time=0.005)}
+evolution = {dim: paper.load_campaign(name, SCALE, **(dict(name="table_paper_comparison", networks={"ff": "ff"},
+                                                           seeds=(0,), population=4, generations=2, **toy[dim])
+                                                      if SCALE == "tiny" else {}))
+             for dim, (name, _) in CAMPAIGNS.items()}
 regen = paper.load_regen(SCALE)
 evolved = paper.load_evolved_regen(SCALE)
 
@@ -74,44 +76,58 @@ def cores(prov):
 
 # %% [markdown]
 # ## Evolution of 2D and 3D robots (sections 3.1, 3.2; Figs. 3-4)
-# Our largest run of each dimension stands beside the paper's runs; the smaller runs give the
-# count of runs per network.
+# The campaigns of the paper's design (`softregen.campaign`: Fig. 3b's 10 + 10 runs of 300 x 500
+# in 2D, Fig. 4b's 24 + 24 rescored runs of 100 x 300 in 3D) stand beside the paper's runs: their
+# settings, the runs finished so far, one run's compute, the best robot, each network's final
+# mean best with its 95 % bootstrap CI, and feed forward against LSTM at the last generation,
+# read against the paper's finding by the bootstrap CI of the difference ("not resolved" below
+# five finished runs a side). Unfinished runs are counted, and left out of the means. A run's
+# hours are its generations' compute on one core (`campaign.compute_walls`: pauses left out).
 
 # %%
-for dim in (2, 3):
+for dim, (name, better) in CAMPAIGNS.items():
     topic = f"evolution-{dim}d"
+    camp = campaign.campaign(name)
     runs = evolution[dim]
-    big = max(runs, key=lambda r: r.config.population * len(r.generations))
-    scale = f"{big.scale} (population x generations), {big.config.network}, seed {big.seed}"
-    add(topic, "", "population", big.config.population, body=big.name, scale=scale)
-    add(topic, "", "generations", len(big.generations), body=big.name, scale=scale)
+    cfg = runs[0].config
+    design = f"campaign {name}"
+    scale = f"{cfg.population} x {cfg.generations} (population x generations) per run"
+    add(topic, "", "population", cfg.population, body=design, scale=scale)
+    add(topic, "", "generations", cfg.generations, body=design, scale=scale)
     add(topic, "", "mutation sigma" if dim == 2 else "truncation",
-        big.config.sigma if dim == 2 else big.config.truncation / big.config.population, body=big.name, scale=scale)
-    counts = {net: [r for r in runs if r.config.network == net] for net in NETWORKS}
-    add(topic, "", "runs per network", None,
-        "; ".join(f"{NETWORKS[n]} {len(rs)} ({', '.join(sorted({r.scale for r in rs}))})" for n, rs in counts.items() if rs),
-        body=f"{len(runs)} runs", scale="population x generations per run")
-    h = hours(big.wall_s)
-    add(topic, "", "hours per run", h, None if h is None else f"{h:.2f} h on {cores(big.provenance)} shared cores",
-        body=big.name, scale=scale)
-    add(topic, "", "best fitness reached", big.best_fitness, body=big.name,
-        scale=f"{scale}; best in generation {big.best_generation}")
-    for net, curve in paper.fitness_by_network([r for r in runs if r is not big], NETWORKS).items():
-        add(topic, "", f"best fitness reached, mean of {NETWORKS[net]} runs", float(curve["mean"].iloc[-1]),
-            f"{curve['mean'].iloc[-1]:.3g} [{curve['low'].iloc[-1]:.3g}, {curve['high'].iloc[-1]:.3g}]",
-            body=f"{int(curve['runs'].iloc[0])} runs", scale=f"{len(curve)} generations, 95 % CI")
-# The campaigns of the paper's design (softregen.campaign; Figs. 3b and 4b): feed forward against
-# LSTM at the last generation over the finished runs, read against the paper's finding by the
-# bootstrap CI of the difference ("not resolved" below five finished runs a side).
-for dim, name, better, n in ((2, "fig3b", "lstm", 10), (3, "fig4b", "ff", 24)):
-    camp_runs = evolution[dim] if SCALE == "tiny" else paper.load_campaign(name)
-    c = paper.compare_networks(camp_runs, NETWORKS, paper_better=better, paper_runs=n)
+        cfg.sigma if dim == 2 else cfg.truncation / cfg.population, body=design, scale=scale)
+    by_net = {net: [r for r in runs if r.config.network == net] for net in NETWORKS}
+    done = {net: [r for r in rs if r.finished] for net, rs in by_net.items()}
+    add(topic, "", "runs per network", min(len(d) for d in done.values()),
+        "; ".join(f"{NETWORKS[net]} {len(done[net])} finished"
+                  + (f" + {len(rs) - len(done[net])} unfinished" if len(rs) > len(done[net]) else "")
+                  + f" of {camp.runs_per_network}" for net, rs in by_net.items()),
+        body=design, scale=scale)
+    hours_of = {net: [float(campaign.compute_walls(r.generations["wall_s"]).sum()) / 3600 for r in d]
+                for net, d in done.items() if d}
+    if hours_of:
+        every_h = [h for hs in hours_of.values() for h in hs]
+        add(topic, "", "hours per run", float(np.median(every_h)),
+            "; ".join(f"{NETWORKS[net]} median {np.median(hs):.2f} h ({min(hs):.2f}-{max(hs):.2f})"
+                      for net, hs in hours_of.items()) + " of generation compute on one core, on the machines of the sessions that ran them",
+            body=f"{len(every_h)} finished runs of {design}", scale=scale)
+    best = max(runs, key=lambda r: r.best_fitness)
+    add(topic, "", "best fitness reached", best.best_fitness, body=best.name,
+        scale=f"the best of {len(runs)} runs; {best.config.network}, seed {best.seed}, "
+              f"{len(best.generations)} of {best.config.generations} generations; best in generation {best.best_generation}")
+    for net, curve in paper.fitness_by_network([r for d in done.values() for r in d], NETWORKS).items():
+        last = curve.iloc[-1]
+        add(topic, "", f"best fitness reached, mean of {NETWORKS[net]} runs", float(last["mean"]),
+            f"{last['mean']:.3g} [{last['low']:.3g}, {last['high']:.3g}]",
+            body=f"{int(last['runs'])} finished runs of {design}", scale=f"generation {len(curve) - 1}, 95 % bootstrap CI")
+    c = paper.compare_networks(runs, NETWORKS, paper_better=better, paper_runs=camp.runs_per_network)
     text = (f"{c['reading']}: no finished runs on both sides yet" if c["difference"] is None else
             f"{c['reading']}: {c['difference']:.3g} [{c['low']:.3g}, {c['high']:.3g}], Mann-Whitney p = {c['p_mwu']:.2g}")
-    add(f"evolution-{dim}d", "", "feed forward minus LSTM, last generation", c["difference"], text,
-        body=f"campaign {name}: {c['runs']} finished runs (of {n} + {n})",
-        scale=f"{camp_runs[0].config.population} x {camp_runs[0].config.generations} per run, 95 % bootstrap CI")
-# The rescored paper-scale 3D runs the regeneration targets come from (paper-evolution), finished or not.
+    add(topic, "", "feed forward minus LSTM, last generation", c["difference"], text,
+        body=f"{design}: {c['runs']} finished runs (of {camp.runs_per_network} + {camp.runs_per_network})",
+        scale=f"{scale}, 95 % bootstrap CI")
+# Each run of Fig. 4b's campaign, finished or not: the rescored paper-scale 3D runs the regeneration
+# targets come from (data.mk's paper-evolution).
 for run in (paper.load_robust_runs() if SCALE == "cached" else []):
     done = f"{len(run.generations)} of {run.config.generations} generations"
     add("evolution-3d", "", f"best fitness reached, rescored ({NETWORKS[run.config.network]})", run.best_fitness,

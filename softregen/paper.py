@@ -92,10 +92,12 @@ def save_figure(fig, name: str) -> Path:
 
 
 def save_table(df, name: str, floatfmt: str = ".3g") -> Path:
-    """Save a pandas table as figures/<name>.csv and figures/<name>.md."""
+    """Save a pandas table as figures/<name>.csv and figures/<name>.md (a missing value is an
+    empty cell in both)."""
     out = figures_dir() / f"{name}.csv"
     df.to_csv(out, index=False)
-    out.with_suffix(".md").write_text(df.to_markdown(index=False, floatfmt=floatfmt) + "\n")
+    shown = df.astype(object).where(df.notna(), None)  # tabulate leaves None, not NaN, empty
+    out.with_suffix(".md").write_text(shown.to_markdown(index=False, floatfmt=floatfmt, missingval="") + "\n")
     return out
 
 

@@ -199,6 +199,16 @@ def test_fitness_by_network_averages_runs_of_each_network():
     assert curves["lstm"]["low"].tolist() == [7.0, 7.0] == curves["lstm"]["high"].tolist()
 
 
+def test_saved_tables_leave_a_missing_value_empty(monkeypatch, tmp_path):
+    monkeypatch.setenv("SOFTREGEN_FIGURES", str(tmp_path))
+    table = pd.DataFrame({"network": ["ff", "ff minus lstm"], "runs": [3.0, np.nan], "reading": [None, "not resolved"]})
+    paper.save_table(table, "t")
+    md = (tmp_path / "t.md").read_text()
+    assert "nan" not in md.lower() and "None" not in md and "not resolved" in md
+    back = pd.read_csv(tmp_path / "t.csv")
+    assert back["runs"].isna().tolist() == [False, True] and back["reading"].isna().tolist() == [True, False]
+
+
 # --- the cached runs ------------------------------------------------------------------------
 
 DATA = paper.Path(__file__).resolve().parents[1] / "data"
