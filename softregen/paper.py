@@ -582,22 +582,6 @@ def load_evolution_run(path) -> EvolutionRun:
     return EvolutionRun(path, r.config, r.seed, r.generations, r.best, prov)
 
 
-def load_evolution(dim: int, scale_name: str | None = None, *, exclude=(), finished_only: bool = True,
-                   **toy) -> list[EvolutionRun]:
-    """The evolution runs of one dimension: ``data/evolution/<dim>d_*`` at SCALE=cached (except the
-    names in ``exclude``; only finished runs when any is finished, since a run still going would
-    cut every curve short), or the toy runs of ``toy_evolution_runs(**toy)`` at SCALE=tiny."""
-    scale_name = scale_name or scale()
-    if scale_name == "tiny":
-        return [load_evolution_run(p) for p in toy_evolution_runs(dim=dim, **toy)]
-    root = data_dir() / "evolution"
-    paths = sorted(p.parent for p in root.glob(f"{dim}d_*_s*/generations.csv") if p.parent.name not in exclude)
-    if not paths:
-        raise CacheError(f"no {dim}D evolution runs under {root}; rebuild them with: make -f data.mk evolution-{dim}d")
-    runs = [load_evolution_run(p) for p in paths]
-    return ([r for r in runs if r.finished] or runs) if finished_only else runs
-
-
 def load_robust_runs() -> list[EvolutionRun]:
     """The rescored paper-scale 3D runs the targets are picked from (``data/evolution/robust_*``,
     data.mk's paper-evolution), finished or still going (a run spans sessions)."""

@@ -231,8 +231,8 @@ def test_cached_runs_of_both_kinds_share_their_targets(monkeypatch):
 @needs_data
 def test_cached_evolution_run_and_its_trajectory(monkeypatch):
     monkeypatch.setenv("SOFTREGEN_DATA", str(DATA))
-    runs = paper.load_evolution(3, "cached")
-    assert runs and all(r.finished for r in runs)
+    runs = [r for r in paper.load_campaign("fig4b", "cached") if r.finished]
+    assert runs
     r = next(r for r in runs if r.has_trajectory and r.best_body.any())
     traj = r.trajectory()
     assert np.array_equal(traj.morphology, r.best_body)
