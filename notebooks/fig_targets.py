@@ -101,9 +101,13 @@ table.sort_values("robust_distance", ascending=False)[[c for c in cols if c in t
 # %%
 robust = [paper.load_evolution_run(p) for p in runs] if SCALE == "tiny" else paper.load_robust_runs()
 if robust:
-    fig, axes = plt.subplots(1, len(robust), figsize=(5.5 * len(robust), 3.2), squeeze=False)
-    for ax, run in zip(axes[0], robust):
+    cols = min(4, len(robust))  # four panels a row, so the campaign's 24 + 24 runs stay legible
+    rows = -(-len(robust) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.4 * cols, 3.0 * rows), squeeze=False)
+    for ax, run in zip(axes.flat, robust):
         paper.plot_rescored_fitness(ax, run)
+    for ax in axes.flat[len(robust):]:
+        ax.set_visible(False)
     fig.tight_layout()
     paper.save_figure(fig, "fig_targets_runs")
     plt.show()
