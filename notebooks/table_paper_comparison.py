@@ -126,13 +126,8 @@ for dim, (name, better) in CAMPAIGNS.items():
     add(topic, "", "feed forward minus LSTM, last generation", c["difference"], text,
         body=f"{design}: {c['runs']} finished runs (of {camp.runs_per_network} + {camp.runs_per_network})",
         scale=f"{scale}, 95 % bootstrap CI")
-# Each run of Fig. 4b's campaign, finished or not: the rescored paper-scale 3D runs the regeneration
-# targets come from (data.mk's paper-evolution).
-for run in (paper.load_robust_runs() if SCALE == "cached" else []):
-    done = f"{len(run.generations)} of {run.config.generations} generations"
-    add("evolution-3d", "", f"best fitness reached, rescored ({NETWORKS[run.config.network]})", run.best_fitness,
-        body=run.name, scale=f"{run.config.population} x {run.config.generations}, seed {run.seed}, {done}; "
-                             f"best in generation {run.best_generation}")
+# Each run's best robot, finished or not, is listed once in Fig. 4d's table
+# (`figures/fig4d_best_robots_3d.md`, from `fig_evolution_3d`) rather than repeated here.
 
 # %% [markdown]
 # ## Evolutionary regeneration (section 4.1, Table 1)
