@@ -63,12 +63,8 @@ every = paper.load_evolved_regen(SCALE, locomotion=False, every_network=True)
 by_target = {}
 for name, r in every.items():
     by_target.setdefault(paper.target_of(name), []).append(r)
-ncols = min(3, len(by_target))
-nrows = -(-len(by_target) // ncols)
-fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 3.0 * nrows), squeeze=False, sharey=True)
+fig, axes = paper.panel_grid(len(by_target), 3, (4.2, 3.0), sharey=True)
 styles = {"ff": "-", "lstm": "--"}
-for ax in axes.flat[len(by_target):]:
-    ax.set_visible(False)
 for ax, (target, rs) in zip(axes.flat, by_target.items()):
     for r in rs:
         h, net = r.history, r.config.network

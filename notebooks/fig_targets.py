@@ -101,13 +101,10 @@ table.sort_values("robust_distance", ascending=False)[[c for c in cols if c in t
 # %%
 robust = [paper.load_evolution_run(p) for p in runs] if SCALE == "tiny" else paper.load_robust_runs()
 if robust:
-    per_row = min(4, len(robust))  # four panels a row, so the campaign's 24 + 24 runs stay legible
-    n_rows = -(-len(robust) // per_row)
-    fig, axes = plt.subplots(n_rows, per_row, figsize=(4.4 * per_row, 3.0 * n_rows), squeeze=False)
+    # four panels a row, so the campaign's 24 + 24 runs stay legible
+    fig, axes = paper.panel_grid(len(robust), 4, (4.4, 3.0))
     for ax, run in zip(axes.flat, robust):
         paper.plot_rescored_fitness(ax, run)
-    for ax in axes.flat[len(robust):]:
-        ax.set_visible(False)
     fig.tight_layout()
     paper.save_figure(fig, "fig_targets_runs")
     plt.show()

@@ -82,6 +82,23 @@ def read_table(path, rebuild: str):
         raise CacheError(f"corrupt cached result {path} ({e}); rebuild it with: {rebuild}") from None
 
 
+def panel_grid(n: int, per_row: int, panel: tuple[float, float], **subplots_kw):
+    """A figure of ``n`` panels, at most ``per_row`` to a row, each ``panel`` (width, height)
+    inches; the grid's spare cells are hidden. Returns the figure and its 2-D array of axes, whose
+    ``.flat`` gives the ``n`` shown panels first."""
+    import matplotlib.pyplot as plt
+
+    if n < 1 or per_row < 1:
+        raise ValueError(f"panel_grid needs n >= 1 and per_row >= 1, got n={n}, per_row={per_row}")
+    cols = min(per_row, n)
+    rows = -(-n // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(panel[0] * cols, panel[1] * rows), squeeze=False,
+                             **subplots_kw)
+    for ax in axes.flat[n:]:
+        ax.set_visible(False)
+    return fig, axes
+
+
 def save_figure(fig, name: str) -> Path:
     """Save a matplotlib figure as figures/<name>.png (and .pdf)."""
     out = figures_dir() / f"{name}.png"
