@@ -212,12 +212,16 @@ def test_saved_tables_leave_a_missing_value_empty(monkeypatch, tmp_path):
 def test_panel_grid_wraps_panels_into_rows_and_hides_the_spare_cells():
     import matplotlib
     matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     fig, axes = paper.panel_grid(5, 4, (2.0, 1.5))
     assert axes.shape == (2, 4)
     assert [ax.get_visible() for ax in axes.flat] == [True] * 5 + [False] * 3
     assert tuple(fig.get_size_inches()) == (8.0, 3.0)
-    _, axes = paper.panel_grid(2, 4, (2.0, 1.5))
+    fig2, axes = paper.panel_grid(2, 4, (2.0, 1.5))
     assert axes.shape == (1, 2)
+    plt.close(fig)
+    plt.close(fig2)
     with pytest.raises(ValueError, match="n >= 1"):
         paper.panel_grid(0, 4, (2.0, 1.5))
 
