@@ -1041,21 +1041,29 @@ def pipeline_status():
     """Where data.mk's paper pipeline stands (``make -f data.mk paper-status``): one row per run
     of its steps, with the generations or steps done, the seconds one took so far (the
     machine's speed and load included), the hours of compute spent (summed over the sessions a
-    run spanned; one core each) and the hours left at that rate. "unfinished" is a run
+    run spanned; one core each; pauses left out, ``campaign.compute_walls``) and the hours left
+    at that rate (Fig. 4b's runs: its campaign's estimate). "unfinished" is a run
     stopped between sessions, or one still running: the files cannot tell."""
     import pandas as pd
 
-    from . import growth, regen_evolve
+    from . import campaign, growth, regen_evolve
 
     rows, root = [], data_dir()
-    for path in sorted((root / "evolution").glob("robust_*")):  # 1. the rescored evolution runs
+    # 1. the rescored evolution runs. Fig. 4b's campaign holds most of them: those take its
+    # estimate of the hours left (``campaign.status``), so that paper-status prints one figure
+    # per run; any other run, the median generation times the generations left.
+    fig4b = campaign.status(campaign.campaign("fig4b"), root / "evolution").set_index("run")["hours_left"]
+    for path in sorted((root / "evolution").glob("robust_*")):
         total = int(_json_or_empty(path / "config.json").get("config", {}).get("generations", 0))
         table = pd.read_csv(path / "generations.csv") if (path / "generations.csv").exists() else pd.DataFrame()
-        # the median generation: a paused process (SIGSTOP) counts its pause in that generation's wall_s
-        per = float(table["wall_s"].median()) if len(table) else None
+        walls = campaign.compute_walls(table["wall_s"]) if len(table) else None  # pauses left out
+        per = float(np.median(walls)) if len(table) else None
         complete = _json_or_empty(path / "provenance.json").get("status") == "complete" and len(table) == total
-        rows.append(_progress_row("1 evolution", path, len(table), total, "generation", per, complete,
-                                  float(table["wall_s"].sum()) if len(table) else None))
+        row = _progress_row("1 evolution", path, len(table), total, "generation", per, complete,
+                            float(walls.sum()) if len(table) else None)
+        if path.name in fig4b.index and row["hours_left"] is not None and pd.notna(fig4b[path.name]):
+            row["hours_left"] = float(fig4b[path.name])
+        rows.append(row)
     picked = [s for s in TARGET_SLOTS if (root / "morphologies" / f"{s}.json").exists()]  # 2. the targets
     state = "complete" if len(picked) == 3 else "partial" if picked else "not started"
     rows.append({"step": "2 targets", "run": "morphologies", "state": state,

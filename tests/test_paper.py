@@ -377,6 +377,32 @@ def test_pipeline_status_says_how_far_each_run_got(monkeypatch, tmp_path):
     assert "tripod_ff" not in t.index  # the tripod is not a picked target here
 
 
+def test_pipeline_status_gives_a_campaign_run_the_campaigns_estimate(monkeypatch, tmp_path):
+    import dataclasses
+
+    from softregen import campaign
+
+    # a toy stand-in for Fig. 4b's campaign, its run folders named robust_* like the real ones
+    camp = dataclasses.replace(campaign.Campaign.tiny(runs_per_network=1), name="fig4b", prefix="robust_toy")
+    monkeypatch.setitem(campaign.CAMPAIGNS, "fig4b", lambda: camp)
+    monkeypatch.setattr(campaign, "PACE_WINDOW", 1)
+    monkeypatch.setenv("SOFTREGEN_DATA", str(tmp_path))
+    root = tmp_path / "evolution"
+    done, going = camp.runs()  # ff s0 complete, lstm s0 at 2 of 3 generations
+    campaign.run_one(done, root)
+    campaign.run_one(going, root, stop_after=2)
+    for run, walls in [(done, [3000.0, 1000.0, 1000.0]), (going, [3000.0, 7000.0])]:
+        csv = run.path(root) / "generations.csv"
+        t = pd.read_csv(csv)
+        t["wall_s"] = walls
+        t.to_csv(csv, index=False)
+    t = paper.pipeline_status().set_index("run")
+    # the campaign's cost profile says 7000 s are left; the median generation would say 5000 s
+    expected = campaign.status(camp, root).set_index("run").loc[going.name, "hours_left"]
+    assert t.loc[going.name, "hours_left"] == expected == pytest.approx(7000 / 3600, abs=0.006)
+    assert t.loc[going.name, "s_per_unit"] == 5000 and t.loc[done.name, "state"] == "complete"
+
+
 def test_regen_pairs_match_runs_of_the_same_body(tmp_path):
     regen = {n: paper.RegenRun(n, tmp_path / n, p) for n, p in
              (("biped", "Biped"), ("tripod", "Tripod"), ("walker-047", None))}
