@@ -6,10 +6,19 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 REFERENCE = ROOT / "reference" / "voxelyze"
+
+
+def set_generation_walls(run_dir: Path, walls) -> None:
+    """Overwrite a run's per-generation wall times (generations.csv's wall_s), one per row."""
+    csv = Path(run_dir) / "generations.csv"
+    t = pd.read_csv(csv)
+    t["wall_s"] = list(walls)
+    t.to_csv(csv, index=False)
 
 
 def reference_robots(name: str) -> list[dict]:

@@ -13,6 +13,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from conftest import set_generation_walls
 from softregen import campaign, cli, evolve
 
 TIMING = list(evolve.TIMING_COLUMNS)
@@ -117,14 +118,8 @@ def test_status_estimates_from_the_complete_runs_cost_profile(tmp_path):
     a, b = camp.runs()[0], camp.runs()[2]  # ff s0, ff s1
     campaign.run_one(a, tmp_path)
     campaign.run_one(b, tmp_path, stop_after=1)
-    csv = a.path(tmp_path) / "generations.csv"  # a cost profile: 3 s, 1 s, 1 s
-    t = pd.read_csv(csv)
-    t["wall_s"] = [3.0, 1.0, 1.0]
-    t.to_csv(csv, index=False)
-    csv_b = b.path(tmp_path) / "generations.csv"
-    tb = pd.read_csv(csv_b)
-    tb["wall_s"] = [36.0]  # 3/5 of its total by the profile: 60 s in all, 24 s left
-    tb.to_csv(csv_b, index=False)
+    set_generation_walls(a.path(tmp_path), [3.0, 1.0, 1.0])  # a cost profile: 3 s, 1 s, 1 s
+    set_generation_walls(b.path(tmp_path), [36.0])  # 3/5 of its total by the profile: 60 s in all, 24 s left
     st = campaign.status(camp, tmp_path).set_index("run")
     assert st.loc[b.name, "hours_left"] == pytest.approx(24 / 3600, abs=0.005)
     assert st.loc[camp.runs()[1].name, "state"] == "not started"
@@ -136,10 +131,7 @@ def test_status_scales_the_profile_to_the_runs_own_recent_pace(tmp_path, monkeyp
     campaign.run_one(a, tmp_path)
     campaign.run_one(b, tmp_path, stop_after=2)
     for run, walls in [(a, [3000.0, 1000.0, 1000.0]), (b, [3000.0, 7000.0])]:
-        csv = run.path(tmp_path) / "generations.csv"
-        t = pd.read_csv(csv)
-        t["wall_s"] = walls
-        t.to_csv(csv, index=False)
+        set_generation_walls(run.path(tmp_path), walls)
     monkeypatch.setattr(campaign, "PACE_WINDOW", 1)
     # its last generation cost 7x the peer's, so the peer's last 1000 s cost it 7000 s (the
     # fraction of the peer's compute spent by generation 2 alone would say 2500 s)
@@ -160,10 +152,7 @@ def test_status_hours_spent_leave_out_pauses(tmp_path):
     camp = campaign.Campaign.tiny(runs_per_network=1)
     a = camp.runs()[0]
     campaign.run_one(a, tmp_path)
-    csv = a.path(tmp_path) / "generations.csv"
-    t = pd.read_csv(csv)
-    t["wall_s"] = [36.0, 3600.0, 36.0]  # the middle generation paused for an hour
-    t.to_csv(csv, index=False)
+    set_generation_walls(a.path(tmp_path), [36.0, 3600.0, 36.0])  # the middle generation paused for an hour
     st = campaign.status(camp, tmp_path).set_index("run")
     assert st.loc[a.name, "hours_spent"] == pytest.approx(3 * 36.0 / 3600, abs=0.005)
 

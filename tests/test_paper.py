@@ -6,6 +6,7 @@ import json
 
 import pytest
 
+from conftest import set_generation_walls
 from softregen import paper
 
 
@@ -392,10 +393,7 @@ def test_pipeline_status_gives_a_campaign_run_the_campaigns_estimate(monkeypatch
     campaign.run_one(done, root)
     campaign.run_one(going, root, stop_after=2)
     for run, walls in [(done, [3000.0, 1000.0, 1000.0]), (going, [3000.0, 7000.0])]:
-        csv = run.path(root) / "generations.csv"
-        t = pd.read_csv(csv)
-        t["wall_s"] = walls
-        t.to_csv(csv, index=False)
+        set_generation_walls(run.path(root), walls)
     t = paper.pipeline_status().set_index("run")
     # the campaign's cost profile says 7000 s are left; the median generation would say 5000 s
     expected = campaign.status(camp, root).set_index("run").loc[going.name, "hours_left"]
